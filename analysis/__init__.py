@@ -1,0 +1,1 @@
+"""Snapshots, units, selections, halos, profiles, power spectra and the command line."""

@@ -1,0 +1,1 @@
+"""Snapshot and catalogue file formats."""

@@ -1,0 +1,1 @@
+"""A Rambrain-style out-of-core memory manager for numpy data."""

@@ -1,0 +1,1 @@
+"""A compact matrix-free implicit solver for SPH (anisotropic) thermal conduction."""
