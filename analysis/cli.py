@@ -1,0 +1,76 @@
+"""The ``sphooc`` command line: one sub-command per module in :mod:`analysis.commands`."""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+from collections.abc import Sequence
+
+__all__ = ["build_parser", "main"]
+
+# Each module defines ``add_parser(subparsers)`` which registers its sub-command and sets
+# ``func`` (a callable taking the parsed namespace, returning an exit status) as default.
+COMMAND_MODULES: tuple[str, ...] = (
+    "analysis.commands.demo",
+    "analysis.commands.info",
+    "analysis.commands.project",
+    "analysis.commands.grid",
+    "analysis.commands.halos",
+    "analysis.commands.profile",
+    "analysis.commands.power",
+)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """Build the ``sphooc`` argument parser with every available sub-command.
+
+    Returns
+    -------
+    argparse.ArgumentParser
+        The top-level parser; sub-commands whose module is not present are left out.
+    """
+    parser = argparse.ArgumentParser(
+        prog="sphooc",
+        description="Out-of-core post-processing of SPH simulation snapshots.",
+    )
+    subparsers = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for name in COMMAND_MODULES:
+        try:
+            module = importlib.import_module(name)
+        except ModuleNotFoundError as error:
+            # Only a missing command module is tolerated, never a broken import inside one.
+            if error.name != name:
+                raise
+            continue
+        module.add_parser(subparsers)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the ``sphooc`` command line.
+
+    Parameters
+    ----------
+    argv : sequence of str, optional
+        Arguments without the program name; ``sys.argv[1:]`` when omitted.
+
+    Returns
+    -------
+    int
+        Process exit status (0 on success).
+    """
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not getattr(args, "func", None):
+        parser.print_help()
+        return 2
+    try:
+        return int(args.func(args) or 0)
+    except (ValueError, OSError, KeyError) as error:
+        print(f"sphooc {args.command}: error: {error}", file=sys.stderr)
+        return 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

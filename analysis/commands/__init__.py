@@ -1,0 +1,1 @@
+"""Sub-commands of the ``sphooc`` command line, one module each."""
