@@ -1,0 +1,247 @@
+"""Grids too large for memory, written to zarr v3 slab by slab and read back lazily.
+
+A store is written under a temporary name beside its destination and renamed into
+place only once every slab is in and the completion marker is set, so a run that is
+interrupted (KeyboardInterrupt, a killed process) never leaves a store that reads as
+complete: the destination does not exist, and a left-over temporary store lacks the
+marker. :func:`open_grid` refuses any store without the marker.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import uuid
+from collections.abc import Iterable
+from pathlib import Path
+from types import TracebackType
+from typing import Any
+
+import numpy as np
+import zarr
+import zarr.codecs
+
+__all__ = [
+    "COMPLETE_ATTRIBUTE",
+    "IncompleteStoreError",
+    "ZarrGridWriter",
+    "default_chunks",
+    "open_grid",
+    "write_grid",
+]
+
+COMPLETE_ATTRIBUTE = "sphooc_complete"
+_PARTIAL_TAG = ".partial-"
+# Target size of one zarr chunk: large enough that the per-chunk overhead of zarr
+# stays small, small enough that a reader of a sub-volume reads little extra.
+_CHUNK_BYTES = 8 << 20
+
+
+class IncompleteStoreError(ValueError):
+    """A zarr store that was not finished (no completion marker)."""
+
+
+def default_chunks(shape: tuple[int, ...], itemsize: int, rows: int | None = None) -> tuple:
+    """Zarr chunk shape for a grid of ``shape`` written in slabs of ``rows`` cells.
+
+    The trailing axes are cut to at most 256 cells; the first axis takes as many
+    rows as fit ``_CHUNK_BYTES``, rounded to a divisor of ``rows`` so that every slab
+    write covers whole chunks (no read-modify-write of chunks shared by two slabs).
+    """
+    tail = tuple(min(n, 256) for n in shape[1:])
+    per_row = itemsize * int(np.prod(tail, dtype=np.int64))
+    first = max(1, min(shape[0], _CHUNK_BYTES // max(per_row, 1)))
+    if rows is not None:
+        first = min(first, rows)
+        while rows % first:
+            first -= 1
+    return (first, *tail)
+
+
+class ZarrGridWriter:
+    """Write a grid into a zarr v3 store slab by slab, atomically on completion.
+
+    Use as a context manager: on a clean exit the store is marked complete and
+    renamed to ``path``; on any exception (KeyboardInterrupt included) the temporary
+    store is deleted and ``path`` is left untouched.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        Destination directory of the store.
+    shape : tuple of int
+        Grid shape.
+    dtype : numpy dtype
+        Grid dtype.
+    chunks : tuple of int, optional
+        Zarr chunk shape; :func:`default_chunks` when omitted.
+    attributes : dict, optional
+        JSON attributes stored with the array (box, method, units, ...).
+    overwrite : bool
+        Replace an existing store at ``path`` (only once the new one is complete).
+    compression_level : int
+        Zstandard level (1 is fast; grids compress mostly through their empty cells).
+    """
+
+    def __init__(
+        self,
+        path: str | os.PathLike[str],
+        shape: tuple[int, ...],
+        dtype: Any = np.float64,
+        *,
+        chunks: tuple[int, ...] | None = None,
+        attributes: dict[str, Any] | None = None,
+        overwrite: bool = False,
+        compression_level: int = 1,
+    ) -> None:
+        self.path = Path(path)
+        if self.path.exists() and not overwrite:
+            raise FileExistsError(f"path: {self.path} exists (pass overwrite=True)")
+        self.shape = tuple(int(n) for n in shape)
+        self.dtype = np.dtype(dtype)
+        self.chunks = chunks or default_chunks(self.shape, self.dtype.itemsize)
+        self._attributes = dict(attributes or {})
+        self._overwrite = overwrite
+        self._level = compression_level
+        self._temporary = self.path.with_name(
+            f".{self.path.name}{_PARTIAL_TAG}{uuid.uuid4().hex[:12]}"
+        )
+        self._array: Any = None
+
+    def __enter__(self) -> ZarrGridWriter:
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._array = zarr.create_array(
+            store=str(self._temporary),
+            shape=self.shape,
+            chunks=self.chunks,
+            dtype=self.dtype,
+            compressors=zarr.codecs.ZstdCodec(level=self._level),
+            fill_value=0,
+            attributes={**self._attributes, COMPLETE_ATTRIBUTE: False},
+        )
+        return self
+
+    def write(self, start: int, stop: int, slab: np.ndarray) -> None:
+        """Store ``slab`` as rows ``start:stop`` along axis 0 of the grid."""
+        if self._array is None:
+            raise RuntimeError("ZarrGridWriter.write called outside its with-block")
+        slab = np.asarray(slab)
+        expected = (stop - start, *self.shape[1:])
+        if slab.shape != expected:
+            raise ValueError(f"slab: shape {slab.shape} does not match rows {start}:{stop}")
+        self._array[start:stop] = slab
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        traceback: TracebackType | None,
+    ) -> None:
+        if exc_type is not None:
+            shutil.rmtree(self._temporary, ignore_errors=True)
+            return
+        try:
+            self._array.attrs[COMPLETE_ATTRIBUTE] = True
+            if self.path.exists() and self._overwrite:
+                shutil.rmtree(self.path)
+            os.replace(self._temporary, self.path)
+        except BaseException:
+            shutil.rmtree(self._temporary, ignore_errors=True)
+            raise
+
+
+def write_grid(
+    path: str | os.PathLike[str],
+    source: Any,
+    *,
+    chunks: tuple[int, ...] | None = None,
+    attributes: dict[str, Any] | None = None,
+    overwrite: bool = False,
+) -> Path:
+    """Write a grid to a zarr v3 store without holding more than one slab in memory.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        Destination directory of the store.
+    source : numpy.ndarray, ooc.ManagedArray or iterable
+        The grid: a numpy array, an object with ``shape``, ``dtype`` and
+        ``iter_blocks(const=True)`` yielding ``(start, stop, slab)`` (an
+        ``ooc.ManagedArray``, a :class:`mapper.Gridder` result), or a dask array
+        (written chunk row by chunk row).
+    chunks : tuple of int, optional
+        Zarr chunk shape.
+    attributes : dict, optional
+        JSON attributes stored with the grid.
+    overwrite : bool
+        Replace an existing complete store once the new one is complete.
+
+    Returns
+    -------
+    pathlib.Path
+        The path of the finished store.
+    """
+    shape = tuple(int(n) for n in source.shape)
+    dtype = np.dtype(source.dtype)
+    with ZarrGridWriter(
+        path, shape, dtype, chunks=chunks, attributes=attributes, overwrite=overwrite
+    ) as writer:
+        for start, stop, slab in _iter_slabs(source):
+            writer.write(start, stop, slab)
+    return Path(path)
+
+
+def _iter_slabs(source: Any) -> Iterable[tuple[int, int, np.ndarray]]:
+    if isinstance(source, np.ndarray):
+        yield 0, source.shape[0], source
+        return
+    if hasattr(source, "iter_blocks"):
+        yield from source.iter_blocks(const=True)
+        return
+    if hasattr(source, "blocks") and hasattr(source, "chunks") and hasattr(source, "compute"):
+        start = 0
+        for i, rows in enumerate(source.chunks[0]):
+            yield start, start + rows, np.asarray(source.blocks[i].compute())
+            start += rows
+        return
+    raise TypeError(
+        f"source: expected a numpy array, an ooc.ManagedArray or a dask array, "
+        f"got {type(source).__name__}"
+    )
+
+
+def open_grid(path: str | os.PathLike[str], *, as_dask: bool = False) -> Any:
+    """Open a finished grid store for lazy reading.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        Store directory written by :func:`write_grid` or :class:`ZarrGridWriter`.
+    as_dask : bool
+        Return a ``dask.array.Array`` over the store instead of the ``zarr.Array``.
+
+    Returns
+    -------
+    zarr.Array or dask.array.Array
+        Read-only, lazy: slicing reads only the chunks touched.
+
+    Raises
+    ------
+    FileNotFoundError
+        When ``path`` does not exist.
+    IncompleteStoreError
+        When the store lacks the completion marker (an interrupted write).
+    """
+    path = Path(path)
+    if not path.exists():
+        raise FileNotFoundError(f"path: no grid store at {path}")
+    array = zarr.open_array(str(path), mode="r")
+    if array.attrs.get(COMPLETE_ATTRIBUTE) is not True:
+        raise IncompleteStoreError(
+            f"path: {path} is an incomplete grid store (its write was interrupted)"
+        )
+    if as_dask:
+        import dask.array as da
+
+        return da.from_zarr(array)
+    return array

@@ -1,0 +1,105 @@
+"""Zarr grid stores: slab-by-slab writes, lazy reads, and no complete-looking half store."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from mapper.zarr_io import (
+    IncompleteStoreError,
+    ZarrGridWriter,
+    default_chunks,
+    open_grid,
+    write_grid,
+)
+
+
+class _SlabSource:
+    """Minimal slab source: yields rows of a known array, optionally interrupting."""
+
+    def __init__(self, data, rows, interrupt_at=None):
+        self.data, self.rows, self.interrupt_at = data, rows, interrupt_at
+        self.shape, self.dtype = data.shape, data.dtype
+
+    def iter_blocks(self, const=True):
+        for k, start in enumerate(range(0, self.shape[0], self.rows)):
+            if k == self.interrupt_at:
+                raise KeyboardInterrupt
+            stop = min(start + self.rows, self.shape[0])
+            yield start, stop, self.data[start:stop]
+
+
+def test_roundtrip_slab_by_slab(tmp_path):
+    data = np.random.default_rng(1).uniform(size=(13, 7, 5))
+    path = write_grid(tmp_path / "g.zarr", _SlabSource(data, 4), attributes={"method": "snsb"})
+    grid = open_grid(path)
+    assert grid.attrs["method"] == "snsb"
+    assert np.array_equal(grid[:], data)
+    assert np.array_equal(open_grid(path, as_dask=True)[3:9].compute(), data[3:9])
+    assert [p.name for p in tmp_path.iterdir()] == ["g.zarr"]
+
+
+def test_interrupted_write_leaves_nothing(tmp_path):
+    data = np.ones((12, 4, 4))
+    with pytest.raises(KeyboardInterrupt):
+        write_grid(tmp_path / "g.zarr", _SlabSource(data, 3, interrupt_at=2))
+    assert list(tmp_path.iterdir()) == []
+    with pytest.raises(FileNotFoundError):
+        open_grid(tmp_path / "g.zarr")
+
+
+def test_interrupted_overwrite_keeps_old_store(tmp_path):
+    write_grid(tmp_path / "g.zarr", np.zeros((6, 2, 2)))
+    with pytest.raises(KeyboardInterrupt):
+        write_grid(tmp_path / "g.zarr", _SlabSource(np.ones((6, 2, 2)), 2, 1), overwrite=True)
+    assert np.array_equal(open_grid(tmp_path / "g.zarr")[:], np.zeros((6, 2, 2)))
+    with pytest.raises(FileExistsError):
+        write_grid(tmp_path / "g.zarr", np.zeros((6, 2, 2)))
+
+
+def test_killed_writer_leaves_no_complete_store(tmp_path):
+    # A writer killed with SIGKILL cannot clean up: its temporary store stays, but
+    # neither the destination nor the left-over reads as a complete grid.
+    root = Path(__file__).resolve().parents[2]
+    script = textwrap.dedent(
+        f"""
+        import sys, time
+        import numpy as np
+        sys.path.insert(0, {str(root)!r})
+        from mapper.zarr_io import ZarrGridWriter
+        with ZarrGridWriter({str(tmp_path / "g.zarr")!r}, (8, 4, 4), chunks=(1, 4, 4)) as w:
+            w.write(0, 1, np.ones((1, 4, 4)))
+            print("written", flush=True)
+            time.sleep(60)
+        """
+    )
+    proc = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, text=True)
+    try:
+        assert proc.stdout.readline().strip() == "written"
+    finally:
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait()
+        proc.stdout.close()
+    with pytest.raises(FileNotFoundError):
+        open_grid(tmp_path / "g.zarr")
+    (left_over,) = tmp_path.iterdir()
+    with pytest.raises(IncompleteStoreError):
+        open_grid(left_over)
+
+
+def test_writer_checks_slab_shape(tmp_path):
+    with pytest.raises(ValueError, match="slab"), ZarrGridWriter(tmp_path / "g", (4, 2)) as w:
+        w.write(0, 2, np.zeros((3, 2)))
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_default_chunks_divide_slab_rows():
+    chunks = default_chunks((1024, 1024, 1024), 8, rows=48)
+    assert 48 % chunks[0] == 0 and chunks[1:] == (256, 256)
