@@ -1,0 +1,398 @@
+"""Neighbour search within SPH kernel supports: numba cell lists, open or periodic boxes.
+
+:func:`neighbour_lists` returns compressed sparse rows (CSR): the neighbours of
+particle ``i`` are ``indices[offsets[i]:offsets[i + 1]]``, sorted ascending. In
+``"gather"`` mode ``j`` is a neighbour of ``i`` when ``|x_i - x_j| < H_i``; in
+``"symmetric"`` mode when ``|x_i - x_j| < max(H_i, H_j)``, so the pattern is symmetric
+(what pairwise-conservative SPH sums need). Distances are minimum-image distances in a
+periodic box; a support radius must then stay below half the box.
+
+:class:`CellGrid` is the search structure: built once for a particle set, it answers
+queries for arbitrary points and radii (:meth:`CellGrid.count`,
+:meth:`CellGrid.lists`, :meth:`CellGrid.density`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+
+from mapper.kernels import kernel_function
+from solver import _cells
+
+__all__ = ["CellGrid", "check_box_size", "neighbour_lists"]
+
+# Cells are cut no smaller than the typical support, and no more of them than about
+# this many per particle, so that the grid's own memory stays proportional to n.
+_MAX_CELLS_PER_PARTICLE = 2.0
+
+
+def check_box_size(box_size: float | np.ndarray | None, ndim: int) -> np.ndarray | None:
+    """Parse a periodic box size: ``None`` (open box), a scalar or one length per axis.
+
+    Parameters
+    ----------
+    box_size : float or array_like of shape (ndim,) or None
+        Periodic box edge length(s), length units of the positions.
+    ndim : int
+        Number of spatial dimensions of the positions.
+
+    Returns
+    -------
+    numpy.ndarray of shape (ndim,) or None
+        Box length per axis as float64, or ``None`` for a non-periodic box.
+
+    Raises
+    ------
+    ValueError
+        If the size is not finite and positive or has the wrong length.
+    """
+    if box_size is None:
+        return None
+    box = np.asarray(box_size, dtype=np.float64)
+    if box.ndim == 0:
+        box = np.full(ndim, float(box))
+    if box.shape != (ndim,):
+        raise ValueError(f"box_size must be a scalar or have {ndim} entries, got {box.shape}")
+    if not np.all(np.isfinite(box) & (box > 0.0)):
+        raise ValueError(f"box_size must be finite and positive, got {box}")
+    return box
+
+
+def _check_positions(positions: np.ndarray, name: str = "positions") -> np.ndarray:
+    array = np.asarray(positions)
+    if array.ndim == 1:
+        array = array[:, None]
+    if array.ndim != 2 or not 1 <= array.shape[1] <= 3:
+        raise ValueError(f"{name} must have shape (n, 1..3), got {np.shape(positions)}")
+    array = array.astype(np.float64, copy=False)
+    if not np.all(np.isfinite(array)):
+        raise ValueError(f"{name} contains NaN or infinite values")
+    return array
+
+
+def _check_radii(radii: np.ndarray | float, n: int, name: str) -> np.ndarray:
+    array = np.asarray(radii, dtype=np.float64)
+    if array.ndim == 0:
+        array = np.full(n, float(array))
+    if array.shape != (n,):
+        raise ValueError(f"{name} must have shape ({n},), got {array.shape}")
+    if not np.all(np.isfinite(array) & (array > 0.0)):
+        raise ValueError(f"{name} must be finite and positive")
+    return array
+
+
+def _pad3(array: np.ndarray) -> np.ndarray:
+    if array.shape[1] == 3:
+        return np.ascontiguousarray(array)
+    padded = np.zeros((array.shape[0], 3), dtype=np.float64)
+    padded[:, : array.shape[1]] = array
+    return padded
+
+
+@dataclass(frozen=True, slots=True)
+class CellGrid:
+    """Particles sorted into a regular grid of cells for radius queries.
+
+    Build it with :meth:`CellGrid.build`. All arrays are three-dimensional internally
+    (missing axes are padded with a single cell).
+
+    Attributes
+    ----------
+    ndim : int
+        Dimension of the particle positions (1, 2 or 3).
+    sorted_positions : (n, 3) float64
+        Positions in cell order (wrapped into the box when periodic).
+    order : (n,) int64
+        Original index of each sorted particle.
+    cell_start : (ncells + 1,) int64
+        First sorted slot of each cell.
+    ncell, cell_size, low : (3,) arrays
+        Cells per axis, cell edge length and grid origin.
+    box : (3,) float64
+        Box length per axis (ones on padded or open axes, unused there).
+    periodic : bool
+        Whether distances are minimum-image distances.
+    """
+
+    ndim: int
+    sorted_positions: np.ndarray
+    order: np.ndarray
+    cell_start: np.ndarray
+    ncell: np.ndarray
+    cell_size: np.ndarray
+    low: np.ndarray
+    box: np.ndarray
+    periodic: bool
+
+    @classmethod
+    def build(
+        cls,
+        positions: np.ndarray,
+        typical_radius: float,
+        *,
+        box_size: float | np.ndarray | None = None,
+    ) -> CellGrid:
+        """Sort particles into cells of edge about ``typical_radius``.
+
+        Parameters
+        ----------
+        positions : (n, ndim) array_like
+            Particle positions, length units; ``ndim`` is 1, 2 or 3.
+        typical_radius : float
+            Typical query radius (e.g. the median support H); queries with other radii
+            work, at a cost growing with (radius / cell edge)**ndim.
+        box_size : float or (ndim,) array_like or None
+            Periodic box length(s); ``None`` for an open box.
+
+        Returns
+        -------
+        CellGrid
+        """
+        points = _check_positions(positions)
+        n, ndim = points.shape
+        box = check_box_size(box_size, ndim)
+        if not (np.isfinite(typical_radius) and typical_radius > 0.0):
+            raise ValueError(f"typical_radius must be finite and positive, got {typical_radius}")
+        if box is not None:
+            points = np.mod(points, box)
+            # np.mod can round a tiny negative coordinate up to exactly the box length.
+            points = np.where(points >= box, 0.0, points)
+            low = np.zeros(ndim)
+            extent = box.copy()
+        else:
+            low = points.min(axis=0) if n else np.zeros(ndim)
+            extent = (points.max(axis=0) - low) if n else np.ones(ndim)
+            extent = np.where(extent > 0.0, extent, 1.0)
+        ncell = np.maximum(np.floor(extent / typical_radius), 1).astype(np.int64)
+        max_cells = max(_MAX_CELLS_PER_PARTICLE * n, 1.0)
+        while np.prod(ncell.astype(np.float64)) > max_cells:
+            ncell = np.maximum(ncell // 2, 1)
+        cell_size = extent / ncell
+        coords = np.floor((points - low) / cell_size).astype(np.int64)
+        coords = np.clip(coords, 0, ncell - 1)
+        ncell3 = np.ones(3, dtype=np.int64)
+        ncell3[:ndim] = ncell
+        coords3 = np.zeros((n, 3), dtype=np.int64)
+        coords3[:, :ndim] = coords
+        cell_id = (coords3[:, 0] * ncell3[1] + coords3[:, 1]) * ncell3[2] + coords3[:, 2]
+        order = np.argsort(cell_id, kind="stable").astype(np.int64)
+        counts = np.bincount(cell_id, minlength=int(np.prod(ncell3)))
+        cell_start = np.zeros(counts.size + 1, dtype=np.int64)
+        np.cumsum(counts, out=cell_start[1:])
+
+        def to3(values: np.ndarray, fill: float) -> np.ndarray:
+            out = np.full(3, fill, dtype=np.float64)
+            out[:ndim] = values
+            return out
+
+        return cls(
+            ndim=ndim,
+            sorted_positions=_pad3(points[order]),
+            order=order,
+            cell_start=cell_start,
+            ncell=ncell3,
+            cell_size=to3(cell_size, 1.0),
+            low=to3(low, 0.0),
+            box=to3(box if box is not None else np.ones(ndim), 1.0),
+            periodic=box is not None,
+        )
+
+    @property
+    def size(self) -> int:
+        """Number of particles in the grid."""
+        return int(self.order.size)
+
+    def _walk(
+        self,
+        action: int,
+        query_positions: np.ndarray,
+        radii: np.ndarray,
+        exclude: np.ndarray | None,
+        *,
+        kernel: str = "cubic_spline",
+        masses: np.ndarray | None = None,
+        offsets: np.ndarray | None = None,
+        indices: np.ndarray | None = None,
+    ) -> np.ndarray:
+        nquery = query_positions.shape[0]
+        if self.periodic and np.any(radii[:, None] >= 0.5 * self.box[None, : self.ndim]):
+            raise ValueError("a search radius reaches half the periodic box or more")
+        points = _pad3(query_positions)
+        if exclude is None:
+            exclude = np.full(nquery, -1, dtype=np.int64)
+        sorted_masses = (
+            np.ascontiguousarray(masses[self.order], dtype=np.float64)
+            if masses is not None
+            else np.zeros(1)
+        )
+        result = np.zeros(nquery, dtype=np.float64)
+        _cells.walk_cells(
+            action,
+            kernel_function(kernel, 3),
+            points,
+            radii,
+            self.sorted_positions,
+            sorted_masses,
+            self.order,
+            self.cell_start,
+            self.ncell,
+            self.cell_size,
+            self.low,
+            self.box,
+            self.periodic,
+            exclude,
+            offsets if offsets is not None else np.zeros(nquery + 1, dtype=np.int64),
+            indices if indices is not None else np.zeros(1, dtype=np.int64),
+            result,
+        )
+        return result
+
+    def count(
+        self, query_positions: np.ndarray, radii: np.ndarray, exclude: np.ndarray | None = None
+    ) -> np.ndarray:
+        """Number of particles strictly within ``radii`` of each query point.
+
+        Parameters
+        ----------
+        query_positions : (m, ndim) float64
+        radii : (m,) float64
+            Search radius per query, length units.
+        exclude : (m,) int64, optional
+            A particle index to leave out per query (``-1`` for none).
+
+        Returns
+        -------
+        (m,) int64
+        """
+        return self._walk(_cells.ACTION_COUNT, query_positions, radii, exclude).astype(np.int64)
+
+    def lists(
+        self, query_positions: np.ndarray, radii: np.ndarray, exclude: np.ndarray | None = None
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """CSR lists of the particles strictly within ``radii`` of each query point.
+
+        Parameters
+        ----------
+        query_positions : (m, ndim) float64
+        radii : (m,) float64
+            Search radius per query, length units.
+        exclude : (m,) int64, optional
+            A particle index to leave out per query (``-1`` for none).
+
+        Returns
+        -------
+        offsets : (m + 1,) int64
+        indices : (offsets[-1],) int64
+            Particle indices, sorted within each row.
+        """
+        counts = self.count(query_positions, radii, exclude)
+        offsets = np.zeros(counts.size + 1, dtype=np.int64)
+        np.cumsum(counts, out=offsets[1:])
+        indices = np.empty(int(offsets[-1]), dtype=np.int64)
+        self._walk(
+            _cells.ACTION_FILL, query_positions, radii, exclude, offsets=offsets, indices=indices
+        )
+        return offsets, indices
+
+    def density(
+        self,
+        query_positions: np.ndarray,
+        radii: np.ndarray,
+        masses: np.ndarray,
+        kernel: str = "cubic_spline",
+    ) -> np.ndarray:
+        """Kernel-weighted mass density at each query point, support ``radii``.
+
+        Parameters
+        ----------
+        query_positions : (m, ndim) float64
+        radii : (m,) float64
+            Kernel support H per query, length units.
+        masses : (n,) float64
+            Particle masses in the grid's original order.
+        kernel : str
+            Kernel name (see :mod:`mapper.kernels`).
+
+        Returns
+        -------
+        (m,) float64
+            ``sum_j m_j W(|x_q - x_j|, H_q)``, mass per length**ndim.
+        """
+        if self.ndim != 3:
+            # w is normalised in 3D inside the walk; other dimensions are rescaled here.
+            raise ValueError("density estimates are implemented for 3D positions only")
+        return self._walk(
+            _cells.ACTION_DENSITY, query_positions, radii, None, kernel=kernel, masses=masses
+        )
+
+
+def _transpose(offsets: np.ndarray, indices: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
+    counts = _cells.transpose_count(offsets, indices, n)
+    transposed_offsets = np.zeros(n + 1, dtype=np.int64)
+    np.cumsum(counts, out=transposed_offsets[1:])
+    transposed_indices = np.empty(indices.size, dtype=np.int64)
+    _cells.transpose_fill(offsets, indices, transposed_offsets, transposed_indices)
+    return transposed_offsets, transposed_indices
+
+
+def neighbour_lists(
+    positions: np.ndarray,
+    smoothing_lengths: np.ndarray,
+    *,
+    box_size: float | np.ndarray | None = None,
+    mode: Literal["gather", "symmetric"] = "gather",
+    include_self: bool = True,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Neighbours of every particle within the kernel support, as CSR arrays.
+
+    Parameters
+    ----------
+    positions : (n, ndim) array_like
+        Particle positions, length units, ``ndim`` 1, 2 or 3.
+    smoothing_lengths : (n,) array_like or float
+        Kernel support radii H (Gadget's ``SmoothingLength``), length units.
+    box_size : float or (ndim,) array_like or None
+        Periodic box length(s); ``None`` for an open box.
+    mode : {"gather", "symmetric"}
+        ``"gather"``: ``|x_ij| < H_i``; ``"symmetric"``: ``|x_ij| < max(H_i, H_j)``.
+    include_self : bool
+        Whether particle ``i`` is listed among its own neighbours.
+
+    Returns
+    -------
+    offsets : (n + 1,) int64
+        Row starts; row ``i`` is ``indices[offsets[i]:offsets[i + 1]]``.
+    indices : (offsets[-1],) int64
+        Neighbour indices, ascending within each row.
+
+    Raises
+    ------
+    ValueError
+        For non-finite positions, non-positive or non-finite smoothing lengths, a bad
+        ``box_size`` or ``mode``, or supports reaching half a periodic box.
+    """
+    if mode not in ("gather", "symmetric"):
+        raise ValueError(f"mode must be 'gather' or 'symmetric', got {mode!r}")
+    points = _check_positions(positions)
+    n = points.shape[0]
+    radii = _check_radii(smoothing_lengths, n, "smoothing_lengths")
+    if n == 0:
+        return np.zeros(1, dtype=np.int64), np.zeros(0, dtype=np.int64)
+    grid = CellGrid.build(points, float(np.median(radii)), box_size=box_size)
+    exclude = None if include_self else np.arange(n, dtype=np.int64)
+    offsets, indices = grid.lists(points, radii, exclude)
+    if mode == "gather":
+        return offsets, indices
+    transposed_offsets, transposed_indices = _transpose(offsets, indices, n)
+    counts = np.empty(n, dtype=np.int64)
+    _cells.union_count(offsets, indices, transposed_offsets, transposed_indices, counts)
+    union_offsets = np.zeros(n + 1, dtype=np.int64)
+    np.cumsum(counts, out=union_offsets[1:])
+    union_indices = np.empty(int(union_offsets[-1]), dtype=np.int64)
+    _cells.union_fill(
+        offsets, indices, transposed_offsets, transposed_indices, union_offsets, union_indices
+    )
+    return union_offsets, union_indices
