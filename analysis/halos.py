@@ -1,0 +1,411 @@
+"""Friends-of-friends halo finding, in memory or out of core by spatial slabs.
+
+``fof`` links particles closer than a linking length (by default 0.2 of the mean
+inter-particle separation) into groups with numba cell lists and a union-find forest.
+When the positions do not fit into the memory budget, the box is cut into slabs along x,
+each slab is linked with a ghost layer one linking length thick, and groups are merged
+across slab faces (:mod:`analysis._fof_slabs`).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import h5py
+import numpy as np
+
+from analysis import _fof
+from analysis._fof_core import link_in_core, rank_groups
+
+__all__ = ["FoFCatalogue", "fof"]
+
+# Working memory of the in-memory finder per particle: float64 positions, parent, roots,
+# cell index and order (int64), cell offsets (~2 per particle) and the group numbers.
+_BYTES_PER_PARTICLE = 24 + 8 * 4 + 16 + 8
+_DEFAULT_BLOCK_ROWS = 1 << 20
+
+
+@dataclass(frozen=True)
+class FoFCatalogue:
+    """Friends-of-friends groups of one set of particles.
+
+    Attributes
+    ----------
+    group_ids : numpy.ndarray or ooc.ManagedArray
+        Shape (n_particles,), int64: group number of every particle, -1 for particles in
+        no group of at least ``min_members``. Groups are numbered 0, 1, ... by decreasing
+        size (ties by smallest member index). An ``ooc.ManagedArray`` when the finder
+        ran out of core.
+    lengths : numpy.ndarray
+        Shape (n_groups,), int64: members per group.
+    masses : numpy.ndarray
+        Shape (n_groups,), float64: group masses in the unit of the particle masses
+        (member counts when no masses were given).
+    centres : numpy.ndarray
+        Shape (n_groups, 3), float64: centres of mass, position units, inside the box
+        when periodic (members unwrapped around a member first).
+    linking_length : float
+        Absolute linking length used, position units.
+    min_members : int
+        Smallest group kept.
+    box_size : float or None
+        Side of the periodic box, position units (None when not periodic).
+    n_slabs : int
+        Slabs the positions were cut into (1: in memory).
+    """
+
+    group_ids: Any
+    lengths: np.ndarray
+    masses: np.ndarray
+    centres: np.ndarray
+    linking_length: float
+    min_members: int
+    box_size: float | None
+    n_slabs: int = 1
+    _members: dict[str, np.ndarray] = field(default_factory=dict, repr=False, compare=False)
+
+    def __len__(self) -> int:
+        return int(self.lengths.shape[0])
+
+    @property
+    def offsets(self) -> np.ndarray:
+        """Start of each group in :meth:`member_indices`, shape (n_groups + 1,), int64."""
+        return np.concatenate([[0], np.cumsum(self.lengths, dtype=np.int64)])
+
+    def member_indices(self) -> np.ndarray:
+        """Particle indices of all members, group after group (increasing within a group).
+
+        Returns
+        -------
+        numpy.ndarray
+            Shape (lengths.sum(),), int64; group ``g`` is
+            ``member_indices()[offsets[g]:offsets[g + 1]]``.
+        """
+        cached = self._members.get("all")
+        if cached is None:
+            ids = _as_numpy_labels(self.group_ids)
+            members = np.nonzero(ids >= 0)[0]
+            cached = members[np.argsort(ids[members], kind="stable")]
+            self._members["all"] = cached
+        return cached
+
+    def members(self, index: int) -> np.ndarray:
+        """Particle indices of one group, increasing.
+
+        Parameters
+        ----------
+        index : int
+            Group number, ``0 <= index < len(self)``.
+
+        Returns
+        -------
+        numpy.ndarray
+            Shape (lengths[index],), int64.
+        """
+        if not 0 <= index < len(self):
+            raise IndexError(f"group index {index} out of range: catalogue has {len(self)} groups")
+        if "all" in self._members or isinstance(self.group_ids, np.ndarray):
+            start, stop = self.offsets[index], self.offsets[index + 1]
+            return self.member_indices()[start:stop]
+        parts = [
+            start + np.nonzero(block == index)[0]
+            for start, _stop, block in self.group_ids.iter_blocks(const=True)
+        ]
+        return np.concatenate(parts).astype(np.int64)
+
+    def write(self, path: str | Path) -> Path:
+        """Write the catalogue to HDF5 in the Gadget-4 ``fof_tab`` layout.
+
+        ``Header`` carries ``Ngroups_Total``, ``Nsubhalos_Total`` (0), ``NumFiles`` and
+        ``BoxSize``; ``Group`` holds ``GroupLen``, ``GroupMass`` and ``GroupPos`` (centre
+        of mass, also as ``GroupCM``); ``Particles/GroupNumber`` holds ``group_ids``.
+
+        Parameters
+        ----------
+        path : str or Path
+            Output file; overwritten.
+
+        Returns
+        -------
+        Path
+            The file written.
+        """
+        path = Path(path)
+        with h5py.File(path, "w") as out:
+            header = out.create_group("Header")
+            header.attrs["Ngroups_Total"] = np.int64(len(self))
+            header.attrs["Ngroups_ThisFile"] = np.int32(len(self))
+            header.attrs["Nsubhalos_Total"] = np.int64(0)
+            header.attrs["Nsubhalos_ThisFile"] = np.int32(0)
+            header.attrs["NumFiles"] = np.int32(1)
+            header.attrs["BoxSize"] = np.float64(self.box_size or 0.0)
+            header.attrs["LinkingLength"] = np.float64(self.linking_length)
+            group = out.create_group("Group")
+            group["GroupLen"] = self.lengths.astype(np.int32)
+            group["GroupMass"] = self.masses
+            group["GroupPos"] = self.centres
+            group["GroupCM"] = self.centres
+            particles = out.create_group("Particles")
+            ids = self.group_ids
+            dataset = particles.create_dataset("GroupNumber", shape=(_length(ids),), dtype=np.int64)
+            for start, stop, block in _iter_label_blocks(ids):
+                dataset[start:stop] = block
+        return path
+
+
+def _length(array: Any) -> int:
+    return int(array.shape[0])
+
+
+def _as_numpy_labels(labels: Any) -> np.ndarray:
+    if isinstance(labels, np.ndarray):
+        return labels
+    return np.concatenate([block for _s, _e, block in labels.iter_blocks(const=True)])
+
+
+def _iter_label_blocks(labels: Any):
+    if isinstance(labels, np.ndarray):
+        for start in range(0, labels.shape[0], _DEFAULT_BLOCK_ROWS):
+            stop = min(start + _DEFAULT_BLOCK_ROWS, labels.shape[0])
+            yield start, stop, labels[start:stop]
+    else:
+        yield from labels.iter_blocks(const=True)
+
+
+def _rows(source: Any, start: int, stop: int) -> np.ndarray:
+    """Rows ``start:stop`` of a numpy array, memmap, HDF5 dataset, ManagedArray or Field."""
+    return np.asarray(source[start:stop])
+
+
+def _snapshot_inputs(snapshot: Any, species: str) -> tuple[Any, Any, float | None, bool]:
+    view = getattr(snapshot, species)
+    positions = view["Coordinates"]
+    try:
+        masses = view["Masses"]
+    except KeyError:
+        masses = None
+    box = getattr(snapshot, "box_size", None)
+    if box is not None and hasattr(box, "value"):
+        box = float(np.asarray(box.value))
+    periodic = bool(getattr(snapshot, "periodic", box is not None))
+    return positions, masses, (float(box) if box else None), periodic
+
+
+def _memory_budget(manager: Any) -> int | None:
+    if manager is None:
+        import ooc
+
+        get_manager = getattr(ooc, "get_manager", None)  # TEMPORARY
+        if get_manager is None:
+            return None
+        manager = get_manager()
+    limit = getattr(manager, "limit", None)
+    return int(limit) if limit else None
+
+
+def fof(
+    snapshot_or_positions: Any,
+    linking_length: float = 0.2,
+    min_members: int = 32,
+    periodic: bool = True,
+    box_size: float | None = None,
+    masses: Any = None,
+    *,
+    relative: bool = True,
+    species: str = "dm",
+    n_slabs: int | None = None,
+    manager: Any = None,
+    block_rows: int = _DEFAULT_BLOCK_ROWS,
+) -> FoFCatalogue:
+    """Find friends-of-friends groups.
+
+    Parameters
+    ----------
+    snapshot_or_positions : Snapshot or array-like
+        A snapshot (its ``species`` particles are linked, box and periodicity taken from
+        it) or positions of shape (n, 3): numpy array, memmap, HDF5 dataset,
+        ``ooc.ManagedArray`` or lazy field, in any float dtype.
+    linking_length : float
+        In units of the mean inter-particle separation ``(V / n)**(1/3)`` when
+        ``relative`` (V: the box volume, or the bounding box when not periodic);
+        otherwise absolute, position units.
+    min_members : int
+        Smallest group that gets a number; others get -1.
+    periodic : bool
+        Wrap distances in a cubic box of side ``box_size``.
+    box_size : float, optional
+        Side of the periodic box, position units (required when periodic and not given
+        by the snapshot).
+    masses : float or array-like, optional
+        Particle masses, scalar or shape (n,); unit masses when omitted.
+    relative : bool
+        Whether ``linking_length`` is relative to the mean separation.
+    species : str
+        Snapshot species to link (``"dm"``, ``"gas"``, ...).
+    n_slabs : int, optional
+        Slabs along x to cut the positions into; chosen from the memory budget of
+        ``manager`` when omitted (1: in memory).
+    manager : ooc.MemoryManager, optional
+        Budget for the out-of-core path; the process default when omitted.
+    block_rows : int
+        Rows read from the positions at a time when out of core.
+
+    Returns
+    -------
+    FoFCatalogue
+        Group numbers per particle, lengths, masses and centres of mass.
+
+    Raises
+    ------
+    ValueError
+        Bad shapes, a missing or too small box, a non-positive linking length or
+        non-finite positions.
+    """
+    if hasattr(snapshot_or_positions, "dm") and hasattr(snapshot_or_positions, "gas"):
+        positions, snap_masses, snap_box, snap_periodic = _snapshot_inputs(
+            snapshot_or_positions, species
+        )
+        masses = snap_masses if masses is None else masses
+        box_size = snap_box if box_size is None else box_size
+        periodic = snap_periodic and periodic
+    else:
+        positions = snapshot_or_positions
+    shape = tuple(getattr(positions, "shape", np.shape(positions)))
+    if len(shape) != 2 or shape[1] != 3:
+        raise ValueError(f"positions must have shape (n, 3), got {shape}")
+    n = int(shape[0])
+    if min_members < 1:
+        raise ValueError(f"min_members must be >= 1, got {min_members}")
+    if not linking_length > 0:
+        raise ValueError(f"linking_length must be positive, got {linking_length}")
+    if periodic:
+        if box_size is None or not box_size > 0:
+            raise ValueError("box_size is required (and positive) for periodic positions")
+        box_size = float(box_size)
+    masses_source = _check_masses(masses, n)
+
+    n_slabs = _choose_slabs(n, n_slabs, manager)
+    if n_slabs > 1:
+        from analysis._fof_slabs import fof_slabs
+
+        return fof_slabs(
+            positions,
+            n,
+            linking_length,
+            relative,
+            min_members,
+            box_size if periodic else None,
+            masses_source,
+            n_slabs,
+            block_rows,
+            manager,
+        )
+
+    data = np.asarray(positions[:] if not isinstance(positions, np.ndarray) else positions)
+    data = np.ascontiguousarray(data, dtype=np.float64)
+    if not np.all(np.isfinite(data)):
+        raise ValueError("positions contain non-finite values")
+    if periodic:
+        data = np.mod(data, box_size)
+        origin = np.zeros(3)
+        extent = np.full(3, box_size)
+    else:
+        origin = data.min(axis=0) if n else np.zeros(3)
+        extent = (data.max(axis=0) - origin) if n else np.zeros(3)
+    absolute = _absolute_linking_length(linking_length, relative, extent, n)
+    if periodic and absolute >= 0.5 * box_size:
+        raise ValueError(
+            f"linking length {absolute:g} must be below half the box size {box_size:g}"
+        )
+    roots = link_in_core(data, absolute, origin, extent, np.full(3, periodic))
+    sizes = np.bincount(roots, minlength=n)
+    candidates = np.nonzero(sizes)[0]
+    numbers = np.full(n, -1, dtype=np.int64)
+    numbers[candidates] = rank_groups(sizes[candidates], candidates, min_members)
+    group_ids = numbers[roots]
+    del roots, numbers
+    n_groups = int(group_ids.max()) + 1 if n else 0
+    lengths, group_masses, centres = _group_sums(
+        [(0, n, group_ids, data)], masses_source, n_groups, box_size if periodic else None
+    )
+    return FoFCatalogue(
+        group_ids, lengths, group_masses, centres, absolute, min_members,
+        box_size if periodic else None, 1,
+    )
+
+
+def _check_masses(masses: Any, n: int) -> Any:
+    if masses is None:
+        return None
+    if np.ndim(masses) == 0:
+        value = float(np.asarray(masses))
+        if not value > 0:
+            raise ValueError(f"masses must be positive, got {value}")
+        return value
+    shape = tuple(getattr(masses, "shape", np.shape(masses)))
+    if shape != (n,):
+        raise ValueError(f"masses must be a scalar or have shape ({n},), got {shape}")
+    return masses
+
+
+def _absolute_linking_length(
+    linking_length: float, relative: bool, extent: np.ndarray, n: int
+) -> float:
+    if not relative:
+        return float(linking_length)
+    volume = float(np.prod(np.maximum(extent, 0.0)))
+    if n == 0 or volume <= 0:
+        raise ValueError("a relative linking length needs particles spanning a volume")
+    return float(linking_length) * (volume / n) ** (1.0 / 3.0)
+
+
+def _choose_slabs(n: int, n_slabs: int | None, manager: Any) -> int:
+    if n_slabs is not None:
+        if n_slabs < 1:
+            raise ValueError(f"n_slabs must be >= 1, got {n_slabs}")
+        return int(n_slabs)
+    budget = _memory_budget(manager)
+    need = n * _BYTES_PER_PARTICLE
+    if budget is None or need <= 0.6 * budget:
+        return 1
+    # Each slab with its ghost layer should use at most ~60 % of the budget.
+    return max(2, math.ceil(1.15 * need / (0.6 * budget)))
+
+
+def _group_sums(
+    blocks: Any, masses: Any, n_groups: int, box_size: float | None
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Lengths, masses and periodic centres of mass from (start, stop, ids, positions) blocks."""
+    lengths = np.zeros(n_groups, dtype=np.int64)
+    reference = np.zeros((n_groups, 3))
+    has_reference = np.zeros(n_groups, dtype=np.bool_)
+    offsets = np.zeros((n_groups, 3))
+    mass_sums = np.zeros(n_groups)
+    for start, stop, ids, positions in blocks:
+        if masses is None:
+            block_masses = np.ones(1)
+        elif isinstance(masses, float):
+            block_masses = np.array([masses])
+        else:
+            block_masses = np.ascontiguousarray(_rows(masses, start, stop), dtype=np.float64)
+        ids = np.ascontiguousarray(ids, dtype=np.int64)
+        lengths += np.bincount(ids[ids >= 0], minlength=n_groups)
+        _fof.centres_of_mass(
+            ids,
+            np.ascontiguousarray(positions, dtype=np.float64),
+            block_masses,
+            box_size is not None,
+            float(box_size or 0.0),
+            reference,
+            has_reference,
+            offsets,
+            mass_sums,
+        )
+    with np.errstate(invalid="ignore", divide="ignore"):
+        centres = reference + offsets / np.maximum(mass_sums, np.finfo(float).tiny)[:, None]
+    if box_size is not None:
+        centres = np.mod(centres, box_size)
+    return lengths, mass_sums, centres
