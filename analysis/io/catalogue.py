@@ -1,0 +1,613 @@
+"""Gadget-4 / Arepo group catalogues: ``fof_subhalo_tab_XXX(.N).hdf5`` and ``fof_tab_XXX.hdf5``.
+
+:func:`load_catalogue` reads headers only; ``catalogue.groups["GroupPos"]`` is a lazy
+column (file names kept) whose rows are read when used, across every file of a split
+catalogue, and whose ``.to(unit)`` gives an astropy Quantity as for snapshot fields.
+
+What real files differ in, and what is tolerated here: Arepo writes ``Nsubgroups_*``
+where Gadget-4 writes ``Nsubhalos_*`` and stores no ``GroupOffsetType`` (offsets then
+come from the cumulative ``GroupLenType``, as particles are stored group by group);
+files holding no groups may lack the ``Group`` datasets; some Gadget-4 builds store IDs
+as 48-bit integers, which h5py cannot map (their raw bytes are read and widened); SO
+radii and masses are 0 for groups too small to have them; the files carry no unit
+attributes (units come from ``Parameters``, Gadget defaults otherwise).
+"""
+
+from __future__ import annotations
+
+import re
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import astropy.units as u
+import h5py
+import numpy as np
+
+from analysis.units import CodeUnits, FieldUnit, cgs_unit, to_quantity
+
+__all__ = ["CatalogueField", "CatalogueTable", "GroupCatalogue", "load_catalogue"]
+
+# (length, mass, velocity) exponents and (a, h) exponents of the columns Gadget-4,
+# Gadget-3/Subfind and Arepo write. Positions and radii are comoving length / h, masses
+# mass / h; GroupVel is stored as velocity / a, SubhaloVel as physical peculiar velocity.
+_LENGTH = ((1, 0, 0), 1.0, -1.0)
+_MASS = ((0, 1, 0), 0.0, -1.0)
+_COLUMN_DIMENSIONS: dict[str, tuple[tuple[float, float, float], float, float]] = {
+    "GroupPos": _LENGTH,
+    "GroupCM": _LENGTH,
+    "SubhaloPos": _LENGTH,
+    "SubhaloCM": _LENGTH,
+    "SubhaloHalfmassRad": _LENGTH,
+    "SubhaloHalfmassRadType": _LENGTH,
+    "SubhaloVmaxRad": _LENGTH,
+    "GroupMass": _MASS,
+    "GroupMassType": _MASS,
+    "SubhaloMass": _MASS,
+    "SubhaloMassType": _MASS,
+    "SubhaloMassInRad": _MASS,
+    "SubhaloMassInRadType": _MASS,
+    "SubhaloMassInHalfRad": _MASS,
+    "SubhaloMassInHalfRadType": _MASS,
+    "SubhaloMassInMaxRad": _MASS,
+    "SubhaloMassInMaxRadType": _MASS,
+    "GroupVel": ((0, 0, 1), -1.0, 0.0),
+    "SubhaloVel": ((0, 0, 1), 0.0, 0.0),
+    "SubhaloVmax": ((0, 0, 1), 0.0, 0.0),
+    "SubhaloVelDisp": ((0, 0, 1), 0.0, 0.0),
+    "SubhaloSpin": ((1, 0, 1), 0.0, -1.0),
+}
+# Spherical-overdensity radii and masses: Group_R_Crit200, Group_M_Mean200, ...
+_SO_PATTERN = re.compile(r"^Group_([RM])_(Crit|Mean|TopHat)\d+$")
+# Header count names: Gadget-4 first, then Arepo / Gadget-3.
+_SUBHALO_COUNTS = ("Nsubhalos", "Nsubgroups")
+
+
+def _column_unit(name: str, code_units: CodeUnits, cosmological: bool) -> FieldUnit:
+    entry = _COLUMN_DIMENSIONS.get(name)
+    so = _SO_PATTERN.match(name)
+    if so:
+        entry = _LENGTH if so.group(1) == "R" else _MASS
+    if entry is None:
+        return FieldUnit(u.dimensionless_unscaled)
+    (length, mass, velocity), a_exponent, h_exponent = entry
+    return FieldUnit(
+        cgs_unit(code_units.cgs_factor(length, mass, velocity), length, mass, velocity),
+        a_exponent if cosmological else 0.0,
+        h_exponent,
+    )
+
+
+def _read_rows(dataset: h5py.Dataset, start: int, stop: int) -> np.ndarray:
+    """Rows of a dataset, widening integers h5py cannot map (48-bit IDs) to 64 bits."""
+    try:
+        dataset.dtype  # noqa: B018 - raises for types numpy has no name for
+    except TypeError:
+        return _read_odd_integers(dataset, start, stop)
+    return dataset[start:stop]
+
+
+def _read_odd_integers(dataset: h5py.Dataset, start: int, stop: int) -> np.ndarray:
+    file_type = dataset.id.get_type()
+    if file_type.get_class() != h5py.h5t.INTEGER:
+        raise TypeError(
+            f"file {dataset.file.filename}: dataset {dataset.name} has a type numpy cannot map"
+        )
+    size = file_type.get_size()
+    shape = dataset.shape
+    rows = stop - start
+    inner = int(np.prod(shape[1:], dtype=np.int64))
+    raw = np.empty((rows * inner, size), dtype=np.uint8)
+    if rows > 0:
+        file_space = dataset.id.get_space()
+        file_space.select_hyperslab((start,) + (0,) * (len(shape) - 1), (rows, *shape[1:]))
+        memory_space = h5py.h5s.create_simple((rows, *shape[1:]))
+        dataset.id.read(memory_space, file_space, raw, mtype=file_type)
+    if file_type.get_order() == h5py.h5t.ORDER_BE:
+        raw = raw[:, ::-1]
+    wide = np.zeros((raw.shape[0], 8), dtype=np.uint8)
+    wide[:, :size] = raw
+    values = wide.view("<u8").reshape((rows, *shape[1:]))
+    if file_type.get_sign() == h5py.h5t.SGN_2:
+        # Sign-extend: values with the top stored bit set are negative.
+        bits = 8 * size
+        signed = values.astype(np.int64)
+        negative = (values >> np.uint64(bits - 1)) & np.uint64(1)
+        signed[negative == 1] -= np.int64(1) << np.int64(bits)
+        return signed
+    return values
+
+
+@dataclass(frozen=True, slots=True)
+class _Part:
+    path: str
+    rows: int
+
+
+class CatalogueField:
+    """A lazy column of a group catalogue, spanning every file of the set.
+
+    ``np.asarray(column)`` and slicing read stored (code-unit) values; ``column.to(unit)``
+    gives an astropy Quantity, physical unless ``comoving=True``.
+    """
+
+    def __init__(
+        self,
+        group: str,
+        name: str,
+        parts: list[_Part],
+        row_shape: tuple[int, ...],
+        dtype: np.dtype,
+        field_unit: FieldUnit,
+        catalogue: GroupCatalogue,
+    ) -> None:
+        self.group = group
+        self.name = name
+        self._parts = parts
+        self._row_shape = row_shape
+        self._dtype = dtype
+        self._field_unit = field_unit
+        self._catalogue = catalogue
+
+    @property
+    def shape(self) -> tuple[int, ...]:
+        """Rows over all files, then the shape of one row."""
+        return (sum(part.rows for part in self._parts), *self._row_shape)
+
+    @property
+    def dtype(self) -> np.dtype:
+        """Stored type (uint64 / int64 for 48-bit integers)."""
+        return self._dtype
+
+    @property
+    def ndim(self) -> int:
+        """Number of dimensions."""
+        return len(self.shape)
+
+    @property
+    def field_unit(self) -> FieldUnit:
+        """Code unit and a / h exponents of the stored values."""
+        return self._field_unit
+
+    @property
+    def unit(self) -> u.UnitBase:
+        """Code unit of the stored values (without the a and h factors)."""
+        return self._field_unit.unit
+
+    def __len__(self) -> int:
+        return self.shape[0]
+
+    def _read_range(self, start: int, stop: int) -> np.ndarray:
+        pieces = []
+        offset = 0
+        for part in self._parts:
+            lo, hi = max(start, offset), min(stop, offset + part.rows)
+            if hi > lo:
+                with h5py.File(part.path, "r") as handle:
+                    pieces.append(_read_rows(handle[f"{self.group}/{self.name}"], lo - offset,
+                                             hi - offset))
+            offset += part.rows
+        if not pieces:
+            return np.empty((0, *self._row_shape), dtype=self._dtype)
+        return np.concatenate(pieces).astype(self._dtype, copy=False)
+
+    def __getitem__(self, key: Any) -> np.ndarray:
+        n = self.shape[0]
+        if isinstance(key, slice) and key.step in (None, 1):
+            start, stop, _ = key.indices(n)
+            return self._read_range(start, max(start, stop))
+        if isinstance(key, (int, np.integer)):
+            index = int(key)
+            if not -n <= index < n:
+                raise IndexError(
+                    f"row {index} out of range for {self.group}/{self.name} with {n} rows"
+                )
+            index %= n
+            return self._read_range(index, index + 1)[0]
+        return self._read_range(0, n)[key]
+
+    def __array__(self, dtype: Any = None, copy: bool | None = None) -> np.ndarray:
+        values = self._read_range(0, self.shape[0])
+        return values if dtype is None else values.astype(dtype)
+
+    def to(self, unit: Any = None, comoving: bool = False) -> u.Quantity:
+        """All rows as an astropy Quantity.
+
+        Parameters
+        ----------
+        unit : str or astropy unit, optional
+            Target unit (``"kpc"``, ``"Msun"``); the code unit when omitted.
+        comoving : bool
+            Leave the scale factor out (comoving lengths).
+
+        Returns
+        -------
+        astropy.units.Quantity
+            Shape ``self.shape``.
+        """
+        catalogue = self._catalogue
+        return to_quantity(
+            np.asarray(self), self._field_unit, catalogue.scale_factor, catalogue.hubble,
+            unit, comoving,
+        )
+
+    def __repr__(self) -> str:
+        return f"<CatalogueField {self.group}/{self.name} shape={self.shape} unit={self.unit}>"
+
+
+class CatalogueTable:
+    """The columns of one catalogue group (``Group`` or ``Subhalo``), by file name."""
+
+    def __init__(self, name: str, n_rows: int, columns: dict[str, CatalogueField], source: str):
+        self.name = name
+        self.n_rows = n_rows
+        self._columns = columns
+        self._source = source
+
+    def __len__(self) -> int:
+        return self.n_rows
+
+    def __contains__(self, name: object) -> bool:
+        return name in self._columns
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._columns)
+
+    def keys(self) -> list[str]:
+        """Column names as stored."""
+        return list(self._columns)
+
+    def __getitem__(self, name: str) -> CatalogueField:
+        try:
+            return self._columns[name]
+        except KeyError:
+            raise KeyError(
+                f"catalogue {self._source} has no {self.name} column {name!r}; "
+                f"it has: {', '.join(sorted(self._columns)) or 'none'}"
+            ) from None
+
+    def __repr__(self) -> str:
+        return f"<CatalogueTable {self.name}: {self.n_rows} rows, {len(self._columns)} columns>"
+
+
+@dataclass(eq=False)
+class GroupCatalogue:
+    """A group catalogue: FoF groups and (Subfind) subhalos.
+
+    Attributes
+    ----------
+    files : list of str
+        Files of the set, in order.
+    n_groups, n_subhalos : int
+        Totals over all files.
+    box_size : float
+        Box side, code units (comoving, length / h).
+    redshift, scale_factor, hubble : float
+        Header facts (scale factor 1 for non-cosmological runs).
+    cosmological : bool
+        Whether lengths are comoving.
+    code_units : CodeUnits
+        Code units of the run.
+    header, parameters : dict
+        ``Header`` and ``Parameters`` attributes of the first file.
+    groups, subhalos, ids : CatalogueTable
+        Lazy columns of ``Group``, ``Subhalo`` and ``IDs`` (member particle IDs, where
+        the file stores them).
+    """
+
+    files: list[str]
+    n_groups: int
+    n_subhalos: int
+    box_size: float
+    redshift: float
+    scale_factor: float
+    hubble: float
+    cosmological: bool
+    code_units: CodeUnits
+    header: dict[str, Any]
+    parameters: dict[str, Any]
+    groups: CatalogueTable = field(init=False)
+    subhalos: CatalogueTable = field(init=False)
+    ids: CatalogueTable = field(init=False)
+
+    @property
+    def path(self) -> str:
+        """The first file."""
+        return self.files[0]
+
+    def _check_group(self, index: int) -> int:
+        if not isinstance(index, (int, np.integer)) or not 0 <= int(index) < self.n_groups:
+            raise IndexError(
+                f"group index {index} out of range: catalogue {self.path} has "
+                f"{self.n_groups} groups"
+            )
+        return int(index)
+
+    def group_offsets(self) -> np.ndarray:
+        """First particle of every group per type, shape (n_groups, n_types), int64.
+
+        ``GroupOffsetType`` where stored; otherwise the exclusive cumulative sum of
+        ``GroupLenType`` (snapshots written with a catalogue store particles group by
+        group, groups in catalogue order).
+        """
+        if "GroupOffsetType" in self.groups:
+            return np.asarray(self.groups["GroupOffsetType"]).astype(np.int64)
+        lengths = self.group_lengths()
+        offsets = np.zeros_like(lengths)
+        np.cumsum(lengths[:-1], axis=0, out=offsets[1:])
+        return offsets
+
+    def group_lengths(self) -> np.ndarray:
+        """Particles of every group per type, shape (n_groups, n_types), int64."""
+        return np.atleast_2d(np.asarray(self.groups["GroupLenType"]).astype(np.int64))
+
+    def subhalo_offsets(self) -> np.ndarray:
+        """First particle of every subhalo per type, shape (n_subhalos, n_types), int64.
+
+        ``SubhaloOffsetType`` where stored; otherwise the group's offset plus the lengths
+        of the subhalos before it in the same group (Subfind stores a group's subhalos
+        first, in order, then its unbound particles).
+        """
+        if "SubhaloOffsetType" in self.subhalos:
+            return np.asarray(self.subhalos["SubhaloOffsetType"]).astype(np.int64)
+        lengths = np.atleast_2d(np.asarray(self.subhalos["SubhaloLenType"]).astype(np.int64))
+        group_of = np.asarray(self.subhalos["SubhaloGrNr"]).astype(np.int64)
+        cumulative = np.zeros_like(lengths)
+        np.cumsum(lengths[:-1], axis=0, out=cumulative[1:])
+        first_in_group = np.searchsorted(group_of, group_of, side="left")
+        within = cumulative - cumulative[first_in_group]
+        return self.group_offsets()[group_of] + within
+
+    def particle_range(self, index: int, part_type: int, subhalo: bool = False) -> slice:
+        """Rows of one group's (or subhalo's) particles of one type in the snapshot.
+
+        Parameters
+        ----------
+        index : int
+            Group (or subhalo) number.
+        part_type : int
+            Gadget particle type.
+        subhalo : bool
+            Whether ``index`` is a subhalo.
+
+        Returns
+        -------
+        slice
+            ``slice(start, stop)`` into the snapshot's rows of that type.
+        """
+        if subhalo:
+            if not 0 <= int(index) < self.n_subhalos:
+                raise IndexError(
+                    f"subhalo index {index} out of range: catalogue {self.path} has "
+                    f"{self.n_subhalos} subhalos"
+                )
+            offsets = self.subhalo_offsets()
+            lengths = np.atleast_2d(np.asarray(self.subhalos["SubhaloLenType"]))
+        else:
+            index = self._check_group(index)
+            offsets = self.group_offsets()
+            lengths = self.group_lengths()
+        if not 0 <= part_type < lengths.shape[1]:
+            return slice(0, 0)
+        start = int(offsets[index, part_type])
+        return slice(start, start + int(lengths[index, part_type]))
+
+    def check_snapshot(self, counts: dict[int, int], box_size: float | None) -> None:
+        """Raise if a snapshot cannot be the one this catalogue was made from.
+
+        Parameters
+        ----------
+        counts : dict of int to int
+            Particles per type in the snapshot.
+        box_size : float or None
+            The snapshot's box side, code units.
+
+        Raises
+        ------
+        ValueError
+            When the box sizes differ or the groups hold more particles of a type than
+            the snapshot has.
+        """
+        if box_size is not None and self.box_size and not np.isclose(
+            float(box_size), self.box_size, rtol=1e-6
+        ):
+            raise ValueError(
+                f"catalogue {self.path} has box size {self.box_size:g} but the snapshot "
+                f"has {float(box_size):g}: not the matching snapshot"
+            )
+        if self.n_groups == 0 or "GroupLenType" not in self.groups:
+            return
+        lengths = self.group_lengths()
+        ends = (self.group_offsets() + lengths).max(axis=0)
+        for part_type, needed in enumerate(ends):
+            have = counts.get(part_type, 0)
+            if needed > have:
+                raise ValueError(
+                    f"catalogue {self.path} needs {int(needed)} particles of type "
+                    f"{part_type} but the snapshot has {have}: not the matching snapshot"
+                )
+
+    def __repr__(self) -> str:
+        return (
+            f"<GroupCatalogue {self.path}: {self.n_groups} groups, {self.n_subhalos} "
+            f"subhalos, {len(self.files)} file(s)>"
+        )
+
+
+def _attrs(handle: h5py.File, name: str) -> dict[str, Any]:
+    if name not in handle:
+        return {}
+    return {key: _plain(value) for key, value in handle[name].attrs.items()}
+
+
+def _plain(value: Any) -> Any:
+    if isinstance(value, bytes):
+        return value.decode(errors="replace")
+    if isinstance(value, np.ndarray) and value.size == 1:
+        return value.reshape(()).item()
+    if isinstance(value, np.generic):
+        return value.item()
+    return value
+
+
+def _count(header: dict[str, Any], stem: str, suffix: str, path: str) -> int:
+    key = f"{stem}_{suffix}"
+    if key not in header:
+        raise ValueError(f"file {path}: header has no {key}")
+    return int(header[key])
+
+
+def _subhalo_count(header: dict[str, Any], suffix: str) -> int:
+    for stem in _SUBHALO_COUNTS:
+        key = f"{stem}_{suffix}"
+        if key in header:
+            return int(header[key])
+    return 0
+
+
+def _set_files(path: Path) -> list[Path]:
+    """All files of a catalogue set from any one of them (``name.N.hdf5``)."""
+    if path.is_dir():
+        raise ValueError(f"catalogue path {path} is a directory: give one of its files")
+    if not path.exists():
+        raise FileNotFoundError(f"catalogue file {path} does not exist")
+    match = re.match(r"^(.*)\.(\d+)\.hdf5$", path.name)
+    try:
+        with h5py.File(path, "r") as handle:
+            num_files = int(_attrs(handle, "Header").get("NumFiles", 1) or 1)
+    except OSError as error:
+        raise ValueError(f"file {path} is not a readable HDF5 catalogue: {error}") from error
+    if num_files == 1:
+        return [path]
+    if not match:
+        raise ValueError(
+            f"file {path}: header says NumFiles={num_files} but the name is not <base>.N.hdf5"
+        )
+    files = [path.with_name(f"{match.group(1)}.{i}.hdf5") for i in range(num_files)]
+    missing = [str(f) for f in files if not f.exists()]
+    if missing:
+        raise FileNotFoundError(
+            f"catalogue set {path} has NumFiles={num_files} but these are missing: "
+            + ", ".join(missing)
+        )
+    return files
+
+
+def _code_units(parameters: dict[str, Any], header: dict[str, Any]) -> CodeUnits:
+    def pick(name: str, default: float) -> float:
+        return float(parameters.get(name, header.get(name, default)))
+
+    return CodeUnits(
+        length_cm=pick("UnitLength_in_cm", 3.085678e21),
+        mass_g=pick("UnitMass_in_g", 1.989e43),
+        velocity_cm_s=pick("UnitVelocity_in_cm_per_s", 1e5),
+    )
+
+
+def load_catalogue(path: str | Path) -> GroupCatalogue:
+    """Open a Gadget-4 / Arepo / Subfind HDF5 group catalogue (one file or a split set).
+
+    Parameters
+    ----------
+    path : str or Path
+        ``fof_tab_XXX.hdf5``, ``fof_subhalo_tab_XXX.hdf5`` or any ``.N.hdf5`` file of a
+        split set (the others are found beside it).
+
+    Returns
+    -------
+    GroupCatalogue
+        Headers read; columns lazy.
+
+    Raises
+    ------
+    FileNotFoundError
+        A file of the set is missing.
+    ValueError
+        Not an HDF5 catalogue, inconsistent headers across files, or datasets of the wrong
+        length.
+    """
+    files = _set_files(Path(path))
+    with h5py.File(files[0], "r") as handle:
+        header = _attrs(handle, "Header")
+        parameters = _attrs(handle, "Parameters")
+    if "Ngroups_Total" not in header:
+        raise ValueError(f"file {files[0]} is not a group catalogue: Header has no Ngroups_Total")
+    n_groups = _count(header, "Ngroups", "Total", str(files[0]))
+    n_subhalos = _subhalo_count(header, "Total")
+    redshift = float(header.get("Redshift", 0.0))
+    cosmological = bool(int(parameters.get("ComovingIntegrationOn", 1 if redshift else 0)))
+    time = float(header.get("Time", 1.0))
+    scale_factor = time if cosmological else 1.0
+    hubble = float(parameters.get("HubbleParam", header.get("HubbleParam", 1.0)))
+    code_units = _code_units(parameters, header)
+    box = float(header.get("BoxSize", parameters.get("BoxSize", 0.0)))
+    catalogue = GroupCatalogue(
+        [str(f) for f in files], n_groups, n_subhalos, box, redshift, scale_factor, hubble,
+        cosmological, code_units, header, parameters,
+    )
+    per_file: dict[str, list[tuple[str, int]]] = {"Group": [], "Subhalo": [], "IDs": []}
+    for file in files:
+        with h5py.File(file, "r") as handle:
+            file_header = _attrs(handle, "Header")
+            rows = {
+                "Group": _count(file_header, "Ngroups", "ThisFile", str(file)),
+                "Subhalo": _subhalo_count(file_header, "ThisFile"),
+                "IDs": int(file_header.get("Nids_ThisFile", 0)) if "IDs" in handle else 0,
+            }
+            for name, count in rows.items():
+                per_file[name].append((str(file), count))
+    for name, total in (("Group", n_groups), ("Subhalo", n_subhalos)):
+        found = sum(count for _f, count in per_file[name])
+        if found != total:
+            raise ValueError(
+                f"catalogue {files[0]}: files hold {found} {name} rows but the header "
+                f"total is {total}"
+            )
+    catalogue.groups = _table(catalogue, "Group", per_file["Group"], n_groups)
+    catalogue.subhalos = _table(catalogue, "Subhalo", per_file["Subhalo"], n_subhalos)
+    n_ids = sum(count for _f, count in per_file["IDs"])
+    catalogue.ids = _table(catalogue, "IDs", per_file["IDs"], n_ids)
+    return catalogue
+
+
+def _table(
+    catalogue: GroupCatalogue, name: str, files: list[tuple[str, int]], n_rows: int
+) -> CatalogueTable:
+    layouts: dict[str, tuple[tuple[int, ...], np.dtype]] = {}
+    for path, rows in files:
+        if rows == 0:
+            continue
+        with h5py.File(path, "r") as handle:
+            if name not in handle:
+                raise ValueError(f"file {path}: header says {rows} {name} rows but no {name} group")
+            for column, dataset in handle[name].items():
+                if not isinstance(dataset, h5py.Dataset):
+                    continue
+                if dataset.shape[0] != rows:
+                    raise ValueError(
+                        f"file {path}: {name}/{column} has {dataset.shape[0]} rows, the "
+                        f"header says {rows}"
+                    )
+                try:
+                    dtype = dataset.dtype
+                except TypeError:
+                    signed = dataset.id.get_type().get_sign() == h5py.h5t.SGN_2
+                    dtype = np.dtype(np.int64 if signed else np.uint64)
+                layout = (tuple(dataset.shape[1:]), dtype)
+                previous = layouts.setdefault(column, layout)
+                if previous[0] != layout[0]:
+                    raise ValueError(
+                        f"file {path}: {name}/{column} has rows of shape {layout[0]}, other "
+                        f"files {previous[0]}"
+                    )
+    parts = [_Part(path, rows) for path, rows in files if rows > 0]
+    columns = {
+        column: CatalogueField(
+            name, column, parts, row_shape, dtype,
+            _column_unit(column, catalogue.code_units, catalogue.cosmological), catalogue,
+        )
+        for column, (row_shape, dtype) in layouts.items()
+    }
+    return CatalogueTable(name, n_rows, columns, catalogue.path)
+
