@@ -1,0 +1,331 @@
+"""Row sources: read-only, lazily opened views of one field of one particle type on disk.
+
+A source is any object with ``.shape``, ``.dtype`` and ``source[start:stop]`` returning
+the rows ``start:stop`` as a native-byte-order numpy array; this is the contract of
+:meth:`ooc.ManagedArray.from_source`. Nothing is read when a source is built; every
+source keeps only a path and offsets, so it can be pickled (for dask workers) and
+re-opens its file on demand.
+"""
+
+from __future__ import annotations
+
+import threading
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+import h5py
+import numpy as np
+
+__all__ = [
+    "BinarySource",
+    "ConcatSource",
+    "ConstantSource",
+    "DerivedSource",
+    "HDF5DatasetSource",
+    "RowSource",
+    "read_rows",
+]
+
+
+class RowSource:
+    """Common behaviour of the sources: slice parsing and a description for errors."""
+
+    shape: tuple[int, ...]
+    dtype: np.dtype
+    description: str
+
+    def __len__(self) -> int:
+        return self.shape[0]
+
+    def _rows(self, key: Any) -> tuple[int, int]:
+        if not isinstance(key, slice):
+            raise TypeError(f"{self.description}: rows are read with a slice, got {key!r}")
+        start, stop, step = key.indices(self.shape[0])
+        if step != 1:
+            raise ValueError(f"{self.description}: only unit-step slices can be read")
+        return start, max(start, stop)
+
+    def __getitem__(self, key: slice) -> np.ndarray:
+        start, stop = self._rows(key)
+        return self._read(start, stop)
+
+    def _read(self, start: int, stop: int) -> np.ndarray:
+        raise NotImplementedError
+
+    def __repr__(self) -> str:
+        return f"<{type(self).__name__} {self.description} shape={self.shape} dtype={self.dtype}>"
+
+
+# One open h5py handle per (process, path), shared by all sources of that file; h5py
+# serialises access to the library anyway. Handles are dropped on pickling.
+_HDF5_HANDLES: dict[str, h5py.File] = {}
+_HDF5_LOCK = threading.Lock()
+
+
+def open_hdf5(path: str | Path) -> h5py.File:
+    """Return a cached read-only h5py handle of ``path``.
+
+    Parameters
+    ----------
+    path : str or Path
+        The HDF5 file.
+
+    Returns
+    -------
+    h5py.File
+        An open handle shared by every caller in this process.
+    """
+    key = str(Path(path).resolve())
+    with _HDF5_LOCK:
+        handle = _HDF5_HANDLES.get(key)
+        if handle is None or not handle.id.valid:
+            try:
+                handle = h5py.File(key, "r")
+            except OSError as error:
+                raise OSError(
+                    f"file {key}: cannot be opened as HDF5 (truncated or corrupt?): {error}"
+                ) from error
+            _HDF5_HANDLES[key] = handle
+        return handle
+
+
+def close_hdf5(path: str | Path) -> None:
+    """Close the cached handle of ``path`` if one is open.
+
+    Parameters
+    ----------
+    path : str or Path
+        The HDF5 file.
+    """
+    key = str(Path(path).resolve())
+    with _HDF5_LOCK:
+        handle = _HDF5_HANDLES.pop(key, None)
+    if handle is not None and handle.id.valid:
+        handle.close()
+
+
+class HDF5DatasetSource(RowSource):
+    """Rows of one HDF5 dataset.
+
+    Parameters
+    ----------
+    path : str or Path
+        The HDF5 file.
+    dataset : str
+        Full name of the dataset inside the file, e.g. ``"PartType0/Coordinates"``.
+    shape : tuple of int
+        Shape of the dataset (checked against the file by the reader).
+    dtype : numpy.dtype
+        Element type of the dataset.
+    """
+
+    def __init__(self, path: str | Path, dataset: str, shape: tuple[int, ...], dtype: Any):
+        self.path = str(path)
+        self.dataset = dataset
+        self.shape = tuple(int(n) for n in shape)
+        self.dtype = np.dtype(dtype).newbyteorder("=")
+        self.description = f"file {self.path}, field {dataset}"
+
+    def _read(self, start: int, stop: int) -> np.ndarray:
+        out = np.empty((stop - start, *self.shape[1:]), dtype=self.dtype)
+        if stop > start:
+            try:
+                open_hdf5(self.path)[self.dataset].read_direct(out, np.s_[start:stop])
+            except (OSError, KeyError) as error:
+                raise OSError(
+                    f"{self.description}: read of rows {start}:{stop} failed: {error}"
+                ) from error
+        return out
+
+
+class BinarySource(RowSource):
+    """Rows of a contiguous block of fixed-size records in a binary file.
+
+    Parameters
+    ----------
+    path : str or Path
+        The file.
+    offset : int
+        Byte offset of the first row.
+    shape : tuple of int
+        Rows and per-row shape, e.g. ``(n, 3)``.
+    dtype : numpy.dtype
+        Element type as stored, with its byte order (``">f4"`` for big endian).
+    description : str, optional
+        What to call the block in error messages.
+    """
+
+    def __init__(
+        self,
+        path: str | Path,
+        offset: int,
+        shape: tuple[int, ...],
+        dtype: Any,
+        description: str | None = None,
+    ):
+        self.path = str(path)
+        self.offset = int(offset)
+        self.shape = tuple(int(n) for n in shape)
+        self.stored_dtype = np.dtype(dtype)
+        self.dtype = self.stored_dtype.newbyteorder("=")
+        self.row_items = int(np.prod(self.shape[1:], dtype=np.int64))
+        self.row_bytes = self.row_items * self.stored_dtype.itemsize
+        self.description = description or f"file {self.path}, bytes from {self.offset}"
+
+    def _read(self, start: int, stop: int) -> np.ndarray:
+        count = (stop - start) * self.row_items
+        out = np.empty(count, dtype=self.stored_dtype)
+        with open(self.path, "rb", buffering=0) as handle:
+            handle.seek(self.offset + start * self.row_bytes)
+            got = handle.readinto(memoryview(out).cast("B")) if count else 0
+        if got != out.nbytes:
+            raise OSError(
+                f"{self.description}: file ends after {got} of {out.nbytes} bytes of rows "
+                f"{start}:{stop} (truncated file?)"
+            )
+        if self.stored_dtype.byteorder not in ("=", "|") and not self.stored_dtype.isnative:
+            out = out.byteswap().view(self.dtype)
+        return out.reshape((stop - start, *self.shape[1:]))
+
+
+class ConcatSource(RowSource):
+    """Rows of several sources one after the other (a snapshot split over files).
+
+    Parameters
+    ----------
+    parts : sequence of sources
+        Sources with equal per-row shape and dtype; empty parts are allowed.
+    description : str
+        What to call the whole in error messages.
+    """
+
+    def __init__(self, parts: Sequence[Any], description: str):
+        if not parts:
+            raise ValueError(f"{description}: no parts to concatenate")
+        first = parts[0]
+        for part in parts[1:]:
+            if tuple(part.shape[1:]) != tuple(first.shape[1:]) or part.dtype != first.dtype:
+                raise ValueError(
+                    f"{description}: part {part!r} has rows {part.shape[1:]} {part.dtype}, "
+                    f"the first part {first.shape[1:]} {first.dtype}"
+                )
+        self.parts = list(parts)
+        self.bounds = np.cumsum([0] + [p.shape[0] for p in self.parts])
+        self.shape = (int(self.bounds[-1]), *first.shape[1:])
+        self.dtype = first.dtype
+        self.description = description
+
+    def _read(self, start: int, stop: int) -> np.ndarray:
+        pieces = []
+        first = int(np.searchsorted(self.bounds, start, side="right")) - 1
+        for i in range(max(first, 0), len(self.parts)):
+            lo, hi = int(self.bounds[i]), int(self.bounds[i + 1])
+            if lo >= stop:
+                break
+            a, b = max(start, lo), min(stop, hi)
+            if b > a:
+                pieces.append(self.parts[i][a - lo : b - lo])
+        if not pieces:
+            return np.empty((0, *self.shape[1:]), dtype=self.dtype)
+        return pieces[0] if len(pieces) == 1 else np.concatenate(pieces)
+
+
+class ConstantSource(RowSource):
+    """Rows that all hold one value (particle masses from the header's MassTable).
+
+    Parameters
+    ----------
+    value : float
+        The value of every row.
+    count : int
+        Number of rows.
+    dtype : numpy.dtype
+        Element type.
+    description : str
+        What to call it in error messages.
+    """
+
+    def __init__(self, value: float, count: int, dtype: Any, description: str):
+        self.value = value
+        self.shape = (int(count),)
+        self.dtype = np.dtype(dtype)
+        self.description = description
+
+    def _read(self, start: int, stop: int) -> np.ndarray:
+        return np.full(stop - start, self.value, dtype=self.dtype)
+
+
+class DerivedSource(RowSource):
+    """Rows computed row by row from other sources (temperature, volume, ...).
+
+    Parameters
+    ----------
+    function : callable
+        ``function(*arrays) -> ndarray`` taking the rows of every input and returning
+        the same number of rows of the derived quantity.
+    inputs : sequence of sources
+        Sources with equal row counts.
+    shape : tuple of int
+        Shape of the result.
+    dtype : numpy.dtype
+        Element type of the result.
+    description : str
+        What to call it in error messages.
+    """
+
+    def __init__(
+        self,
+        function: Callable[..., np.ndarray],
+        inputs: Sequence[Any],
+        shape: tuple[int, ...],
+        dtype: Any,
+        description: str,
+    ):
+        for source in inputs:
+            if source.shape[0] != shape[0]:
+                raise ValueError(
+                    f"{description}: input {source!r} has {source.shape[0]} rows, not {shape[0]}"
+                )
+        self.function = function
+        self.inputs = list(inputs)
+        self.shape = tuple(int(n) for n in shape)
+        self.dtype = np.dtype(dtype)
+        self.description = description
+
+    def _read(self, start: int, stop: int) -> np.ndarray:
+        arrays = [source[start:stop] for source in self.inputs]
+        return np.asarray(self.function(*arrays), dtype=self.dtype)
+
+
+def read_rows(source: Any, index: np.ndarray | None, block_rows: int) -> np.ndarray:
+    """Read selected rows of a source, block by block.
+
+    Parameters
+    ----------
+    source : source
+        Any object with ``.shape``, ``.dtype`` and slice reads.
+    index : numpy.ndarray of int or None
+        Sorted row numbers to read; None reads every row.
+    block_rows : int
+        Rows read per request.
+
+    Returns
+    -------
+    numpy.ndarray
+        The rows, shape ``(len(index), *source.shape[1:])``.
+    """
+    if index is None:
+        return np.asarray(source[0 : source.shape[0]])
+    out = np.empty((len(index), *source.shape[1:]), dtype=source.dtype)
+    if len(index) == 0:
+        return out
+    done = 0
+    while done < len(index):
+        start = int(index[done])
+        stop = min(start + block_rows, source.shape[0])
+        end = int(np.searchsorted(index, stop, side="left"))
+        rows = source[start:stop]
+        out[done:end] = rows[index[done:end] - start]
+        done = end
+    return out

@@ -1,0 +1,606 @@
+"""Snapshots, species views and lazy fields.
+
+:func:`load` reads only headers and record layouts. A :class:`Snapshot` is a view of
+particle types with an optional chain of filters (regions, property masks); a
+:class:`Species` is such a view of one particle type, and ``species[name]`` is a
+:class:`Field` whose rows are read (through :class:`ooc.ManagedArray`, under the memory
+budget) only when used.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator, Sequence
+from pathlib import Path
+from typing import Any
+
+import astropy.units as u
+import numpy as np
+
+from analysis import select as _select
+from analysis.io import FieldSpec, SnapshotData, read_snapshot_data
+from analysis.io._sources import read_rows
+from analysis.units import CodeUnits, FieldUnit, to_quantity
+
+__all__ = ["SPECIES", "Field", "Snapshot", "Species", "load"]
+
+# Names of the Gadget particle types; others are reached with ``snapshot.part(n)``.
+SPECIES: dict[str, int] = {"gas": 0, "dm": 1, "stars": 4, "bh": 5}
+_TARGET_BLOCK_BYTES = 8 << 20
+
+
+def _block_rows_for(source: Any) -> int:
+    row_bytes = max(1, int(np.prod(source.shape[1:], dtype=np.int64)) * source.dtype.itemsize)
+    return max(1024, _TARGET_BLOCK_BYTES // row_bytes)
+
+
+class _Store:
+    """What all views of one loaded snapshot share: its description and open arrays."""
+
+    def __init__(self, data: SnapshotData, manager: Any, mean_molecular_weight: float | None):
+        self.data = data
+        self.manager = manager
+        self.mean_molecular_weight = mean_molecular_weight
+        self.arrays: dict[tuple[int, str], Any] = {}
+        self.extra_fields: dict[tuple[int, str], FieldSpec] = {}
+        self.catalogue: Any = None
+
+    def array(self, number: int, spec: FieldSpec) -> Any:
+        """The :class:`ooc.ManagedArray` over a stored field, made on first use."""
+        key = (number, spec.name)
+        array = self.arrays.get(key)
+        if array is None:
+            import ooc
+
+            if not hasattr(ooc, "ManagedArray"):
+                # The out-of-core array is not available in this build: read the source.
+                return spec.source
+            array = ooc.ManagedArray.from_source(
+                spec.source, block_rows=_block_rows_for(spec.source), manager=self.manager
+            )
+            self.arrays[key] = array
+        return array
+
+
+class Snapshot:
+    """A view of a snapshot: some particle types, optionally filtered.
+
+    Made by :func:`load`; ``snapshot.select(...)``, ``snapshot.gas`` and
+    ``snapshot.gas[mask]`` give further views, which are snapshots again.
+
+    Attributes
+    ----------
+    files : list of str
+        Files of the snapshot.
+    format : str
+        File format name.
+    time, redshift, scale_factor, hubble : float
+        Header facts (scale factor 1 for non-cosmological runs).
+    box_size : numpy.ndarray or None
+        Box side per axis in code units (comoving), shape (3,).
+    periodic : bool
+        Whether the box is periodic.
+    """
+
+    def __init__(
+        self,
+        store: _Store,
+        types: Sequence[int] | None = None,
+        filters: tuple[Any, ...] = (),
+    ):
+        self._store = store
+        available = sorted(store.data.types)
+        self._types = tuple(available if types is None else (t for t in types if t in available))
+        self._filters = filters
+        self._indices: dict[int, np.ndarray | None] = {}
+
+    # --- header facts -------------------------------------------------------------
+    @property
+    def data(self) -> SnapshotData:
+        """The reader's description of the snapshot."""
+        return self._store.data
+
+    @property
+    def path(self) -> str:
+        """First file of the snapshot."""
+        return self.data.files[0]
+
+    files = property(lambda self: list(self.data.files))
+    format = property(lambda self: self.data.format)
+    time = property(lambda self: self.data.time)
+    redshift = property(lambda self: self.data.redshift)
+    scale_factor = property(lambda self: self.data.scale_factor)
+    hubble = property(lambda self: self.data.hubble)
+    cosmological = property(lambda self: self.data.cosmological)
+    periodic = property(lambda self: self.data.periodic)
+    kernel = property(lambda self: self.data.kernel)
+    header = property(lambda self: dict(self.data.header))
+    parameters = property(lambda self: dict(self.data.parameters))
+
+    @property
+    def code_units(self) -> CodeUnits:
+        """Code units of the run."""
+        return self.data.code_units
+
+    @property
+    def box_size(self) -> np.ndarray | None:
+        """Box side per axis, code units (comoving), shape (3,), or None."""
+        box = self.data.box_size
+        return None if box is None else box.copy()
+
+    @property
+    def catalogue(self) -> Any:
+        """The halo catalogue attached with ``load(..., catalogue=...)``, or None."""
+        return self._store.catalogue
+
+    @property
+    def manager(self) -> Any:
+        """The memory manager used for this snapshot's arrays (None: the default)."""
+        return self._store.manager
+
+    @property
+    def box_size_quantity(self) -> u.Quantity | None:
+        """Box side per axis as a physical astropy Quantity (same unit as Coordinates)."""
+        if self.data.box_size is None:
+            return None
+        for number in self._types:
+            spec = self.data.types[number].fields.get("Coordinates")
+            if spec is not None:
+                return to_quantity(self.data.box_size, spec.unit, self.scale_factor, self.hubble)
+        return None
+
+    # --- types and selections --------------------------------------------------------
+    @property
+    def types(self) -> tuple[int, ...]:
+        """Particle type numbers in this view."""
+        return self._types
+
+    def part(self, number: int) -> Species:
+        """The view of particle type ``number`` (0..5 in Gadget files).
+
+        Parameters
+        ----------
+        number : int
+            Particle type.
+
+        Returns
+        -------
+        Species
+            The particles of that type in this view (empty if the file has none).
+        """
+        if not isinstance(number, int | np.integer) or number < 0:
+            raise ValueError(f"particle type must be a non-negative integer, got {number!r}")
+        return Species(self._store, int(number), self._filters)
+
+    gas = property(lambda self: self.part(0), doc="Gas particles (PartType0).")
+    dm = property(lambda self: self.part(1), doc="Dark matter particles (PartType1).")
+    stars = property(lambda self: self.part(4), doc="Star particles (PartType4).")
+    bh = property(lambda self: self.part(5), doc="Black hole particles (PartType5).")
+
+    def select(self, *filters: Any) -> Snapshot:
+        """A view keeping only particles that pass every filter (lazily).
+
+        Parameters
+        ----------
+        *filters : Region, Mask or str
+            Regions (:class:`analysis.select.Sphere`, ...), property masks
+            (``snap.gas["Density"] > x``) or expression strings
+            (``"Temperature > 1e6 * K"``).
+
+        Returns
+        -------
+        Snapshot
+            The same type as ``self`` (a :class:`Species` stays one).
+        """
+        parsed = tuple(_select.as_filter(f) for f in filters)
+        return self._with_filters(self._filters + parsed)
+
+    def _with_filters(self, filters: tuple[Any, ...]) -> Snapshot:
+        return Snapshot(self._store, self._types, filters)
+
+    def index(self, number: int) -> np.ndarray | None:
+        """Rows of type ``number`` in this view (sorted), or None for all of them.
+
+        Parameters
+        ----------
+        number : int
+            Particle type.
+
+        Returns
+        -------
+        numpy.ndarray of int64 or None
+            Selected row numbers; evaluated on first call and cached.
+        """
+        if number not in self._indices:
+            self._indices[number] = self._evaluate(number)
+        return self._indices[number]
+
+    def _evaluate(self, number: int) -> np.ndarray | None:
+        if number not in self._types:
+            return np.empty(0, dtype=np.int64)
+        index: np.ndarray | None = None
+        for position, filter_ in enumerate(self._filters):
+            view = Species(self._store, number, self._filters[:position], index=index)
+            if not filter_.applies_to(view):
+                return np.empty(0, dtype=np.int64)
+            mask = np.asarray(filter_.mask(view), dtype=bool)
+            if mask.shape != (len(view),):
+                raise ValueError(f"filter {filter_!r} gave {mask.shape} values for {len(view)}")
+            rows = np.arange(len(view), dtype=np.int64) if index is None else index
+            index = rows[mask]
+        return index
+
+    def count(self, number: int) -> int:
+        """Number of particles of type ``number`` in this view."""
+        if number not in self._types:
+            return 0
+        index = self.index(number)
+        return self.data.types[number].count if index is None else len(index)
+
+    def counts(self) -> dict[int, int]:
+        """Particles per type in this view, ``{type: count}``."""
+        return {number: self.count(number) for number in self._types}
+
+    def __len__(self) -> int:
+        return sum(self.counts().values())
+
+    def __getitem__(self, key: Any) -> Snapshot:
+        return self.select(key)
+
+    def __repr__(self) -> str:
+        counts = ", ".join(f"type {t}: {n}" for t, n in self.counts().items())
+        return f"<{type(self).__name__} {self.path} ({self.format}) {counts}>"
+
+
+class Species(Snapshot):
+    """The view of one particle type; ``species[name]`` gives a :class:`Field`."""
+
+    def __init__(
+        self,
+        store: _Store,
+        number: int,
+        filters: tuple[Any, ...] = (),
+        index: np.ndarray | None = None,
+    ):
+        super().__init__(store, [number], filters)
+        self.number = number
+        if index is not None:
+            # Given by a parent that already evaluated these filters.
+            self._indices[number] = index
+
+    def _with_filters(self, filters: tuple[Any, ...]) -> Species:
+        return Species(self._store, self.number, filters)
+
+    @property
+    def rows(self) -> np.ndarray | None:
+        """Selected rows of the stored arrays (sorted), or None when all are selected."""
+        return self.index(self.number)
+
+    def __len__(self) -> int:
+        return self.count(self.number)
+
+    def field_names(self) -> list[str]:
+        """Names of stored and derivable fields of this type."""
+        from analysis import derived
+
+        ptype = self.data.types.get(self.number)
+        if ptype is None:
+            return []
+        names = list(ptype.fields) + list(ptype.aliases)
+        names += [n for n in derived.DERIVED if n not in names and derived.can_derive(self, n)]
+        return names
+
+    def __contains__(self, name: object) -> bool:
+        return isinstance(name, str) and self._spec(name, required=False) is not None
+
+    def _spec(self, name: str, required: bool = True) -> FieldSpec | None:
+        from analysis import derived
+
+        ptype = self.data.types.get(self.number)
+        if ptype is not None:
+            if name in ptype.fields:
+                return ptype.fields[name]
+            if name in ptype.aliases:
+                return ptype.fields[ptype.aliases[name]]
+            key = (self.number, name)
+            if key in self._store.extra_fields:
+                return self._store.extra_fields[key]
+            spec = derived.derive(self, name)
+            if spec is not None:
+                self._store.extra_fields[key] = spec
+                return spec
+        if not required:
+            return None
+        known = ", ".join(self.field_names()) or "none"
+        reason = derived.why_not(self, name) if ptype is not None else ""
+        raise KeyError(
+            f"snapshot {self.path}: particle type {self.number} has no field {name!r}"
+            f"{reason} (fields: {known})"
+        )
+
+    def __getitem__(self, key: Any) -> Any:
+        if isinstance(key, str) and not _select.looks_like_expression(key):
+            return Field(self, key, self._spec(key))
+        return self.select(key)
+
+    def iter_chunks(
+        self, names: Sequence[str], block_rows: int | None = None
+    ) -> Iterator[dict[str, np.ndarray]]:
+        """Yield the selected rows of several fields together, chunk by chunk.
+
+        Parameters
+        ----------
+        names : sequence of str
+            Field names.
+        block_rows : int, optional
+            Rows per chunk (about 8 MiB of the widest field by default).
+
+        Yields
+        ------
+        dict of str to numpy.ndarray
+            Code-unit values of each field for the same rows.
+        """
+        fields = [self[name] for name in names]
+        if block_rows is None:
+            block_rows = min(_block_rows_for(f.spec.source) for f in fields) if fields else 1
+        iterators = [f.iter_blocks(block_rows) for f in fields]
+        for blocks in zip(*iterators, strict=True):
+            yield {name: block[2] for name, block in zip(names, blocks, strict=True)}
+
+    def __repr__(self) -> str:
+        return f"<Species type {self.number} of {self.path}: {len(self)} particles>"
+
+
+class Field:
+    """One field of one particle type of a snapshot view, read lazily.
+
+    ``np.asarray(field)`` gives the stored values (code units) of the selected rows;
+    :meth:`to` gives an astropy Quantity in physical units.
+    """
+
+    # Numpy arithmetic on a Field would read it silently; comparisons build masks.
+    __array_ufunc__ = None
+
+    def __init__(self, species: Species, name: str, spec: FieldSpec):
+        self.species = species
+        self.name = name
+        self.spec = spec
+
+    @property
+    def field_unit(self) -> FieldUnit:
+        """Code unit and scale-factor / little-h exponents."""
+        return self.spec.unit
+
+    @property
+    def unit(self) -> u.UnitBase:
+        """Astropy unit of the stored values, without the a and h factors."""
+        return self.spec.unit.unit
+
+    @property
+    def a_exponent(self) -> float:
+        """Exponent of the scale factor in the conversion to physical units."""
+        return self.spec.unit.a_exponent
+
+    @property
+    def h_exponent(self) -> float:
+        """Exponent of little h in the conversion to physical units."""
+        return self.spec.unit.h_exponent
+
+    @property
+    def dtype(self) -> np.dtype:
+        """Element type of the stored values."""
+        return self.spec.source.dtype
+
+    @property
+    def shape(self) -> tuple[int, ...]:
+        """Shape of the selected rows."""
+        return (len(self.species), *self.spec.source.shape[1:])
+
+    @property
+    def ndim(self) -> int:
+        """Number of dimensions."""
+        return len(self.spec.source.shape)
+
+    def __len__(self) -> int:
+        return len(self.species)
+
+    @property
+    def managed(self) -> Any:
+        """The :class:`ooc.ManagedArray` over every stored row of this field."""
+        return self.species._store.array(self.species.number, self.spec)
+
+    def _read(self, rows: np.ndarray | slice) -> np.ndarray:
+        array = self.managed
+        if isinstance(rows, slice) or hasattr(array, "iter_blocks"):
+            return np.asarray(array[rows])
+        return read_rows(array, rows, _block_rows_for(self.spec.source))
+
+    def values(self) -> np.ndarray:
+        """Stored values of the selected rows (code units), as one numpy array."""
+        index = self.species.rows
+        if index is None:
+            array = self.managed
+            if hasattr(array, "to_numpy"):
+                return np.asarray(array.to_numpy())
+            return np.asarray(array[0 : self.spec.source.shape[0]])
+        return self._read(index)
+
+    def __array__(self, dtype: Any = None, copy: bool | None = None) -> np.ndarray:
+        values = self.values()
+        return values if dtype is None else values.astype(dtype, copy=False)
+
+    def __getitem__(self, key: Any) -> np.ndarray:
+        index = self.species.rows
+        if index is None:
+            if isinstance(key, int | np.integer):
+                return self._read(slice(int(key), int(key) + 1))[0] if key >= 0 else \
+                    self.values()[key]
+            if isinstance(key, slice):
+                start, stop, step = key.indices(self.spec.source.shape[0])
+                if step == 1:
+                    return self._read(slice(start, max(start, stop)))
+            return self.values()[key]
+        rows = np.atleast_1d(index[key])
+        order = np.argsort(rows, kind="stable")
+        out = np.empty((len(rows), *self.spec.source.shape[1:]), dtype=self.dtype)
+        out[order] = self._read(rows[order])
+        return out[0] if np.isscalar(index[key]) or np.ndim(index[key]) == 0 else out
+
+    def iter_blocks(self, block_rows: int | None = None) -> Iterator[tuple[int, int, np.ndarray]]:
+        """Yield the selected rows chunk by chunk, without keeping them resident.
+
+        Parameters
+        ----------
+        block_rows : int, optional
+            Rows per chunk; the managed array's own blocks for an unfiltered field.
+
+        Yields
+        ------
+        (int, int, numpy.ndarray)
+            ``start, stop`` positions in the selection and the code-unit values.
+        """
+        index = self.species.rows
+        array = self.managed
+        if index is None:
+            if block_rows is None and hasattr(array, "iter_blocks"):
+                yield from array.iter_blocks(const=True)
+                return
+            step = block_rows or _block_rows_for(self.spec.source)
+            total = self.spec.source.shape[0]
+            for start in range(0, total, step):
+                stop = min(start + step, total)
+                yield start, stop, np.asarray(array[start:stop])
+            return
+        step = block_rows or _block_rows_for(self.spec.source)
+        for start in range(0, len(index), step):
+            stop = min(start + step, len(index))
+            yield start, stop, self._read(index[start:stop])
+
+    def to(self, unit: Any = None, comoving: bool = False) -> u.Quantity:
+        """The selected values as a physical astropy Quantity.
+
+        Parameters
+        ----------
+        unit : str or astropy unit, optional
+            Target unit, e.g. ``"Msun/kpc^3"``; the code unit in cgs when omitted.
+        comoving : bool
+            Keep comoving values (no scale-factor factor; little h is still applied).
+
+        Returns
+        -------
+        astropy.units.Quantity
+            Shape :attr:`shape`.
+        """
+        return to_quantity(
+            self.values(), self.spec.unit, self.species.scale_factor, self.species.hubble,
+            unit, comoving,
+        )
+
+    def quantity_of(self, values: np.ndarray, comoving: bool = False) -> u.Quantity:
+        """Code values of this field (e.g. a block) as a physical Quantity.
+
+        Parameters
+        ----------
+        values : numpy.ndarray
+            Values in this field's code units.
+        comoving : bool
+            Keep comoving values.
+
+        Returns
+        -------
+        astropy.units.Quantity
+            In the decomposed code unit.
+        """
+        return to_quantity(
+            values, self.spec.unit, self.species.scale_factor, self.species.hubble, None, comoving
+        )
+
+    def _compare(self, op: str, other: Any) -> _select.Mask:
+        return _select.Mask(
+            _select.Compare(op, _select.FieldRef(self.name), _select.as_operand(other)),
+            number=self.species.number,
+            data=self.species.data,
+        )
+
+    def __lt__(self, other: Any) -> _select.Mask:
+        return self._compare("<", other)
+
+    def __le__(self, other: Any) -> _select.Mask:
+        return self._compare("<=", other)
+
+    def __gt__(self, other: Any) -> _select.Mask:
+        return self._compare(">", other)
+
+    def __ge__(self, other: Any) -> _select.Mask:
+        return self._compare(">=", other)
+
+    def __eq__(self, other: Any) -> _select.Mask:  # type: ignore[override]
+        return self._compare("==", other)
+
+    def __ne__(self, other: Any) -> _select.Mask:  # type: ignore[override]
+        return self._compare("!=", other)
+
+    __hash__ = object.__hash__
+
+    def __repr__(self) -> str:
+        return (
+            f"<Field {self.name} of type {self.species.number}: shape {self.shape}, "
+            f"{self.dtype}, unit {self.spec.unit}>"
+        )
+
+
+def load(
+    path: str | Path,
+    manager: Any = None,
+    catalogue: Any = None,
+    *,
+    code_units: CodeUnits | None = None,
+    box_size: float | None = None,
+    mean_molecular_weight: float | None = None,
+) -> Snapshot:
+    """Open a snapshot; only headers and layouts are read.
+
+    Parameters
+    ----------
+    path : str or Path
+        A file of the snapshot (any file of a multi-file set) or the set's stem. The
+        format (Gadget/SWIFT HDF5, Gadget binary format 1 or 2, either byte order) is
+        detected from the content.
+    manager : ooc.MemoryManager, optional
+        Memory manager for the field arrays; the process default when omitted.
+    catalogue : str, Path or object, optional
+        A halo catalogue to attach (``snapshot.catalogue``); loaded with
+        :func:`analysis.io.catalogue.load_catalogue` when given as a path.
+    code_units : CodeUnits, optional
+        Code units of Gadget binary files (default kpc/h, 1e10 Msun/h, km/s).
+    box_size : float, optional
+        Periodic box side in code units, for files whose header has none (Gadget ICs
+        with ``BoxSize`` 0); makes the snapshot periodic.
+    mean_molecular_weight : float, optional
+        Mean molecular weight for ``Temperature`` when the gas has no
+        ``ElectronAbundance``.
+
+    Returns
+    -------
+    Snapshot
+        A view of every particle type.
+    """
+    data = read_snapshot_data(path, code_units)
+    if box_size is not None:
+        if not np.all(np.asarray(box_size, dtype=float) > 0):
+            raise ValueError(f"box_size must be positive, got {box_size!r}")
+        data.box_size = np.broadcast_to(np.asarray(box_size, dtype=float), (3,)).copy()
+        data.periodic = True
+    if mean_molecular_weight is not None and not mean_molecular_weight > 0:
+        raise ValueError(f"mean_molecular_weight must be positive, got {mean_molecular_weight}")
+    snapshot = Snapshot(_Store(data, manager, mean_molecular_weight))
+    snapshot._store.catalogue = _attach_catalogue(catalogue)
+    return snapshot
+
+
+def _attach_catalogue(catalogue: Any) -> Any:
+    if catalogue is None or not isinstance(catalogue, str | Path):
+        return catalogue
+    # The catalogue reader lives beside the snapshot readers (analysis.io.catalogue).
+    from analysis.io import catalogue as catalogue_io
+
+    return catalogue_io.load_catalogue(catalogue)
