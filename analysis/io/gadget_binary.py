@@ -297,9 +297,11 @@ def read_binary_snapshot(
         if total[number] <= 0:
             continue
         ptype = ParticleType(number=number, count=int(total[number]))
-        labels = {label for layout in layouts for label, entry in layout.items()
-                  if number in entry[0]}
-        for label in sorted(labels):
+        # Labels in file order (dicts keep insertion order), without repeats.
+        labels = dict.fromkeys(
+            label for layout in layouts for label, entry in layout.items() if number in entry[0]
+        )
+        for label in labels:
             name, components, kind = BLOCK_NAMES[label]
             parts = []
             for info, layout in zip(infos, layouts, strict=True):
