@@ -1,1 +1,45 @@
-"""A Rambrain-style out-of-core memory manager for numpy data."""
+"""A Rambrain-style out-of-core memory manager for numpy data.
+
+Blocks of bytes shaped as numpy arrays (:class:`ManagedPtr`, and :class:`ManagedArray`
+for large arrays cut into blocks) live in memory or in a private swap file; pinning with
+``with adhere_to(ptr) as a:`` gives the array, and the :class:`MemoryManager` keeps the
+pinned and cached blocks within its memory budget, swapping the rest out and prefetching
+what it predicts will be used next.
+
+Examples
+--------
+>>> import ooc, numpy as np
+>>> with ooc.MemoryManager("64MiB") as m:
+...     p = ooc.ManagedPtr((1000, 3), np.float64, manager=m)
+...     with ooc.adhere_to(p) as a:
+...         a[:] = 1.0
+...     with ooc.adhere_to(p, const=True) as a:
+...         float(a.sum())
+3000.0
+"""
+
+from ._errors import OOCError, OutOfMemoryBudget, SwapFullError
+from .array import ManagedArray
+from .config import configure, get_manager, parse_size
+from .managed import AdhereTo, ManagedPtr, MemoryManager, adhere_to, ingredients
+from .prefetch import CyclicStrategy, IOPool, PreemptiveBudget
+from .swap import FileSwap
+
+__all__ = [
+    "AdhereTo",
+    "CyclicStrategy",
+    "FileSwap",
+    "IOPool",
+    "ManagedArray",
+    "ManagedPtr",
+    "MemoryManager",
+    "OOCError",
+    "OutOfMemoryBudget",
+    "PreemptiveBudget",
+    "SwapFullError",
+    "adhere_to",
+    "configure",
+    "get_manager",
+    "ingredients",
+    "parse_size",
+]

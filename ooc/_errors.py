@@ -1,0 +1,75 @@
+"""Exceptions raised by the out-of-core memory manager."""
+
+from __future__ import annotations
+
+__all__ = ["OOCError", "OutOfMemoryBudget", "SwapFullError"]
+
+
+class OOCError(MemoryError):
+    """Base class of every error raised by :mod:`ooc`."""
+
+
+class OutOfMemoryBudget(OOCError):
+    """More bytes must be pinned at once than the memory budget allows.
+
+    Parameters
+    ----------
+    needed : int
+        Bytes the failed request needed in memory, in bytes.
+    pinned : int
+        Bytes pinned at the time of the request, in bytes.
+    limit : int
+        The manager's memory budget, in bytes.
+    what : str
+        Short description of the request.
+    """
+
+    def __init__(self, needed: int, pinned: int, limit: int, what: str = "pin") -> None:
+        self.needed = int(needed)
+        self.pinned = int(pinned)
+        self.limit = int(limit)
+        super().__init__(
+            f"{what} needs {_fmt(self.needed)} in memory while {_fmt(self.pinned)} are pinned, "
+            f"but the memory budget is {_fmt(self.limit)}: unpin blocks first, raise the limit "
+            f"(ooc.configure(limit=...) or SPHOOC_MEMORY_LIMIT), use smaller blocks, or use "
+            f'overcommit="block" to wait for other threads'
+        )
+
+
+class SwapFullError(OOCError, OSError):
+    """The swap space cannot take a block that must be swapped out.
+
+    Parameters
+    ----------
+    directory : str
+        The swap directory.
+    needed : int
+        Bytes that had to be stored, in bytes.
+    free : int
+        Free bytes left in the swap space, in bytes.
+    reason : str, optional
+        Why the swap could not grow.
+    """
+
+    def __init__(self, directory: str, needed: int, free: int, reason: str = "") -> None:
+        self.directory = str(directory)
+        self.needed = int(needed)
+        self.free = int(free)
+        extra = f" ({reason})" if reason else ""
+        OOCError.__init__(
+            self,
+            f"swap space in {self.directory} is full: {_fmt(self.needed)} needed, "
+            f"{_fmt(self.free)} free{extra}; give a larger swap_limit, "
+            f'swap_policy="extend", or another swap_dir (SPHOOC_SWAP_DIR)',
+        )
+
+    def __str__(self) -> str:
+        return str(self.args[0])
+
+
+def _fmt(n: int) -> str:
+    """Format a byte count for messages ("3.0 MiB (3145728 B)")."""
+    for unit, size in (("GiB", 1 << 30), ("MiB", 1 << 20), ("KiB", 1 << 10)):
+        if abs(n) >= size:
+            return f"{n / size:.1f} {unit} ({n} B)"
+    return f"{n} B"

@@ -1,0 +1,789 @@
+"""The memory manager, managed blocks and pinning (Rambrain's managedPtr and adhereTo).
+
+A :class:`ManagedPtr` is one block of bytes shaped as a numpy array. Its data may be in
+memory or in swap; :class:`adhere_to` pins it and gives the array, valid only inside the
+``with`` block. The :class:`MemoryManager` keeps the bytes in memory under its limit by
+swapping out unpinned blocks from the cold end of the cyclic ring, and loads the blocks
+predicted to come next ahead of use.
+
+Budget accounting is double-booked (VII-4.4): a block being written stays in
+``resident_bytes`` until its write completes and is also counted in
+``pending_out_bytes``; a block being read is counted in ``resident_bytes`` (its buffer
+exists) and in ``pending_in_bytes``. ``resident_bytes`` never exceeds the limit.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections import deque
+from collections.abc import Callable, Iterable
+from typing import Any
+
+import numpy as np
+
+from ._block import ABSENT, FREED, LOADING, RESIDENT, WRITING, ZEROS, Block, FillOrigin, Origin
+from ._errors import OOCError, OutOfMemoryBudget, SwapFullError
+from ._stats import Counters, TraceRecorder
+from .config import get_manager, parse_size
+from .prefetch import CyclicStrategy, IOPool, PreemptiveBudget
+from .swap import FileSwap, SwapPolicy
+
+__all__ = ["AdhereTo", "ManagedPtr", "MemoryManager", "adhere_to", "ingredients"]
+
+_AHEAD_WALK = 64  # how far past the active block the prefetcher looks for absent blocks
+_WAIT_S = 0.5  # waits re-check their condition at least this often (no lost wake-ups)
+
+
+class MemoryManager:
+    """Keeps managed blocks within a memory budget, swapping the excess to disk.
+
+    Parameters
+    ----------
+    limit : int or str
+        Memory budget for block data, bytes or a size string (``"2GiB"``).
+    swap_dir : str, optional
+        Directory in which the private swap directory is made (default: system temp).
+    swap_limit : int or str, optional
+        Hard cap of the swap size; default the free disk space.
+    preemptive_fraction : float
+        Share of ``limit`` that blocks loaded ahead of use may hold (VII-4.2).
+    io_threads : int
+        Threads of the asynchronous I/O pool.
+    swap_policy : {"fail", "extend"} or callable
+        What to do when the swap is full (see :class:`ooc.swap.FileSwap`).
+    overcommit : {"raise", "block"}
+        When a pin cannot get memory because everything else is pinned: raise
+        :class:`ooc.OutOfMemoryBudget`, or wait until another thread unpins.
+    swap_size : int or str, optional
+        Initial swap capacity; default ``swap_limit`` or the free disk space.
+    clock : callable, optional
+        Time source of :meth:`trace`, in seconds.
+    executor : object, optional
+        Anything with ``submit(fn)`` that runs ``fn`` in another thread; default an
+        :class:`ooc.prefetch.IOPool` of ``io_threads`` threads.
+    trace : bool
+        Record the time series returned by :meth:`trace`.
+    """
+
+    def __init__(self, limit: int | str, swap_dir: str | None = None,
+                 swap_limit: int | str | None = None, preemptive_fraction: float = 0.1,
+                 io_threads: int = 2, swap_policy: SwapPolicy = "fail",
+                 overcommit: str = "raise", *, swap_size: int | str | None = None,
+                 clock: Callable[[], float] = time.perf_counter, executor: Any = None,
+                 trace: bool = True) -> None:
+        self.limit = parse_size(limit, "limit")
+        if self.limit <= 0:
+            raise ValueError("limit must be > 0 bytes")
+        if overcommit not in ("raise", "block"):
+            raise ValueError(f'overcommit must be "raise" or "block", got {overcommit!r}')
+        if not (swap_policy in ("fail", "extend") or callable(swap_policy)):
+            raise ValueError(
+                f'swap_policy must be "fail", "extend" or a callable, got {swap_policy!r}')
+        self.overcommit = overcommit
+        self._swap_args = (
+            swap_dir,
+            None if swap_limit is None else parse_size(swap_limit, "swap_limit"),
+            None if swap_size is None else parse_size(swap_size, "swap_size"),
+            swap_policy,
+        )
+        self._lock = threading.Lock()
+        self._cond = threading.Condition(self._lock)
+        self._ingredients_lock = threading.Lock()
+        self._ring = CyclicStrategy()
+        self._pre = PreemptiveBudget(self.limit, preemptive_fraction)
+        self._preemptive: dict[Block, None] = {}  # load order: oldest first
+        self._c = Counters()
+        self._trace = TraceRecorder(clock) if trace else None
+        self._io = executor if executor is not None else IOPool(io_threads)
+        self._own_io = executor is None
+        self._swap: FileSwap | None = None
+        self._waiters = 0
+        self._graveyard: deque[Block] = deque()  # blocks whose handle was collected
+        self._io_error: BaseException | None = None
+        self.closed = False
+
+    # -- public ------------------------------------------------------------------------------
+    def stats(self) -> dict[str, Any]:
+        """Counters of this manager.
+
+        Returns
+        -------
+        dict
+            Bytes: ``resident_bytes`` (block buffers in memory), ``peak_resident_bytes``,
+            ``pinned_bytes``, ``swapped_bytes`` (stored in swap), ``pending_bytes``
+            (``pending_in_bytes`` being read + ``pending_out_bytes`` being written),
+            ``preemptive_bytes`` (loaded ahead and not used yet), ``bytes_read`` /
+            ``bytes_written`` (swap I/O), ``source_bytes_read``; events: ``swap_ins``,
+            ``swap_outs``, ``source_reads``, ``misses`` (demand loads),
+            ``preemptive_loads``, ``preemptive_hits``, ``preemptive_waits`` (hits on a
+            block still loading), ``decays`` (preemptive blocks decayed),
+            ``dropped_clean`` (evictions without a write), ``const_copies_dropped``,
+            ``waits``; and ``limit``, ``preemptive_limit``, ``hit_ratio``, ``blocks``,
+            ``swap_capacity``, ``swap_free_bytes``.
+        """
+        with self._lock:
+            self._reap()
+            out: dict[str, Any] = self._c.as_dict()
+            out["pinned_bytes"] = self._pinned_bytes()
+        out["pending_bytes"] = out["pending_in_bytes"] + out["pending_out_bytes"]
+        out["limit"] = self.limit
+        out["preemptive_limit"] = self._pre.limit
+        tries = out["preemptive_hits"] + out["misses"]
+        out["hit_ratio"] = out["preemptive_hits"] / tries if tries else 0.0
+        swap = self._swap
+        out["swap_capacity"] = swap.capacity if swap else 0
+        out["swap_free_bytes"] = swap.free_bytes if swap else 0
+        out["swap_dir"] = swap.directory if swap else None
+        return out
+
+    def trace(self) -> dict[str, np.ndarray]:
+        """Time series of the counters, one sample per swap event (see Rambrain's VII.5).
+
+        Returns
+        -------
+        dict of numpy.ndarray
+            ``time`` (seconds since the manager was made), ``resident_bytes``,
+            ``swapped_bytes``, ``pending_bytes``, ``pending_in_bytes``,
+            ``pending_out_bytes``, ``preemptive_bytes``, ``swap_ins``, ``swap_outs``,
+            ``bytes_read``, ``bytes_written``; all 1-D of equal length.
+        """
+        with self._lock:
+            if self._trace is None:
+                raise OOCError("this manager was made with trace=False")
+            self._trace.record(self._c, force=True)
+            return self._trace.arrays()
+
+    def reset_counters(self) -> None:
+        """Zero the event counters (not the byte levels), e.g. between benchmark phases."""
+        with self._lock:
+            c = self._c
+            for name in ("swap_ins", "swap_outs", "source_reads", "preemptive_loads",
+                         "preemptive_hits", "preemptive_waits", "misses", "decays",
+                         "decayed_bytes", "dropped_clean", "const_copies_dropped",
+                         "bytes_read", "bytes_written", "source_bytes_read", "waits"):
+                setattr(c, name, 0)
+            c.peak_resident_bytes = c.resident_bytes
+
+    def close(self) -> None:
+        """Wait for pending I/O, drop every block and remove the swap files."""
+        with self._lock:
+            if self.closed:
+                return
+            self.closed = True
+            while self._c.pending_in_bytes or self._c.pending_out_bytes:
+                self._wait()
+            for b in list(self._ring):
+                b.data = b.ro = None
+                b.state = FREED
+            self._c.resident_bytes = self._c.swapped_bytes = self._c.preemptive_bytes = 0
+            self._preemptive.clear()
+            self._cond.notify_all()
+        if self._swap is not None:
+            self._swap.close()
+        if self._own_io:
+            self._io.shutdown()
+
+    def __enter__(self) -> MemoryManager:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def __repr__(self) -> str:
+        c = self._c
+        return (f"MemoryManager(limit={self.limit}, resident={c.resident_bytes}, "
+                f"swapped={c.swapped_bytes}, blocks={c.blocks})")
+
+    @property
+    def swap(self) -> FileSwap | None:
+        """The swap storage, made on the first swap-out (None before)."""
+        return self._swap
+
+    # -- blocks ------------------------------------------------------------------------------
+    def _new_block(self, shape: tuple[int, ...], dtype: np.dtype, origin: Origin,
+                   okey: Any = None) -> Block:
+        b = Block(shape, dtype, origin, okey)
+        if b.nbytes > self.limit:
+            raise OutOfMemoryBudget(b.nbytes, 0, self.limit, f"a block of shape {shape}")
+        with self._lock:
+            if self.closed:
+                raise OOCError("the memory manager is closed")
+            self._reap()
+            self._ring.add_absent(b)
+            self._c.blocks += 1
+        return b
+
+    def _free(self, b: Block, wait: bool = True) -> bool:
+        """Forget a block (lock held by caller). Returns False if it must be retried later."""
+        while b.state in (LOADING, WRITING):
+            if not wait:
+                return False
+            self._wait()
+        if b.state == FREED:
+            return True
+        if b.pins:
+            if not wait:
+                return False
+            raise OOCError("cannot free a block while it is pinned")
+        c = self._c
+        if b.state == RESIDENT:
+            c.resident_bytes -= b.nbytes
+        if b.preemptive:
+            self._unmark_preemptive(b)
+        if b.extents is not None:
+            self._swap.release(b.extents)  # type: ignore[union-attr]
+            c.swapped_bytes -= b.nbytes
+            b.extents = None
+        self._ring.remove(b)
+        b.data = b.ro = None
+        b.origin = None
+        b.state = FREED
+        c.blocks -= 1
+        if self._waiters:
+            self._cond.notify_all()
+        return True
+
+    def _reap(self) -> None:
+        """Free blocks whose handles were garbage collected (lock held)."""
+        grave = self._graveyard
+        for _ in range(len(grave)):
+            b = grave.popleft()
+            if not self._free(b, wait=False):
+                grave.append(b)
+
+    def _pinned_bytes(self) -> int:
+        return sum(b.nbytes for b in self._ring if b.pins)
+
+    # -- pinning -----------------------------------------------------------------------------
+    def _pin(self, b: Block, const: bool) -> np.ndarray:
+        """Pin ``b`` and return its array (fast path for a resident block)."""
+        with self._lock:
+            if b.state == RESIDENT:
+                b.pins += 1
+                if b is not self._ring.active or b.preemptive:
+                    self._touch(b)
+                if const:
+                    a = b.ro
+                    if a is None:
+                        a = b.ro = b.data.view()  # type: ignore[union-attr]
+                        a.flags.writeable = False
+                    return a
+                b.dirty = True
+                return b.data  # type: ignore[return-value]
+        return self._pin_slow(b, const)
+
+    def _unpin(self, b: Block) -> None:
+        with self._lock:
+            b.pins -= 1
+            if self._waiters and not b.pins:
+                self._cond.notify_all()
+
+    def _touch(self, b: Block) -> None:
+        """Register an access to a resident block (lock held)."""
+        if b.preemptive:
+            self._unmark_preemptive(b)
+            self._c.preemptive_hits += 1
+            self._pre.on_hit()
+            self._ring.access(b)
+            self._pump()
+        else:
+            self._ring.access(b)
+
+    def _pin_slow(self, b: Block, const: bool) -> np.ndarray:
+        c = self._c
+        counted = False
+        with self._lock:
+            while True:
+                st = b.state
+                if st == RESIDENT:
+                    return self._pin_resident(b, const)
+                if st == FREED or self.closed:
+                    raise OOCError("the block was freed" if st == FREED
+                                   else "the memory manager is closed")
+                if st != ABSENT:  # LOADING or WRITING: wait for the I/O to finish
+                    if st == LOADING and b.preemptive and not counted:
+                        c.preemptive_waits += 1
+                        counted = True
+                    self._wait()
+                    continue
+                n = b.nbytes
+                if not counted:
+                    counted = True
+                    if _stored(b):
+                        c.misses += 1
+                        in_order = b is self._ring.active.next
+                        decay = self._pre.on_miss(self.limit, c.swapped_bytes,
+                                                  c.preemptive_bytes, n, in_order)
+                        if decay:
+                            self._decay(decay)
+                    self._ring.access(b)
+                self._reserve(n)
+                if b.state != ABSENT:  # someone else started loading it while we waited
+                    self._unreserve(n)
+                    continue
+                if not b.seg:
+                    self._ring.access(b)
+                b.state = LOADING
+                c.pending_in_bytes += n
+                self._pump()  # start loading the blocks predicted next while we read
+                break
+        try:
+            data = self._load(b)
+        except BaseException:
+            with self._lock:
+                c.pending_in_bytes -= n
+                self._unreserve(n)
+                b.state = ABSENT
+                self._ring.leave_segment(b)
+                self._cond.notify_all()
+            raise
+        with self._lock:
+            c.pending_in_bytes -= n
+            b.data = data
+            b.ro = None
+            b.state = RESIDENT
+            self._record()
+            self._cond.notify_all()
+            return self._pin_resident(b, const)
+
+    def _pin_resident(self, b: Block, const: bool) -> np.ndarray:
+        b.pins += 1
+        if b is not self._ring.active or b.preemptive:
+            self._touch(b)
+        if const:
+            if b.ro is None:
+                b.ro = b.data.view()  # type: ignore[union-attr]
+                b.ro.flags.writeable = False
+            return b.ro
+        b.dirty = True
+        return b.data  # type: ignore[return-value]
+
+    def _load(self, b: Block) -> np.ndarray:
+        """Read a block's content into a fresh array (no lock held; b is LOADING)."""
+        if b.extents is not None:
+            out = np.empty(b.shape, b.dtype)
+            self._swap.read(b.extents, out)  # type: ignore[union-attr]
+            with self._lock:
+                self._c.swap_ins += 1
+                self._c.bytes_read += b.nbytes
+            return out
+        origin = b.origin if b.origin is not None else ZEROS
+        out = origin.load(b.okey, b.shape, b.dtype)
+        if out.shape != b.shape or out.dtype != b.dtype or not out.flags.c_contiguous:
+            raise OOCError(f"the source of a block gave shape {out.shape}, dtype {out.dtype}; "
+                           f"expected C-contiguous {b.shape}, {b.dtype}")
+        if not isinstance(origin, FillOrigin):
+            with self._lock:
+                self._c.source_reads += 1
+                self._c.source_bytes_read += b.nbytes
+        return out
+
+    # -- memory ------------------------------------------------------------------------------
+    def _wait(self) -> None:
+        self._waiters += 1
+        self._c.waits += 1
+        try:
+            self._cond.wait(_WAIT_S)
+        finally:
+            self._waiters -= 1
+
+    def _unreserve(self, n: int) -> None:
+        self._c.resident_bytes -= n
+        if self._waiters:
+            self._cond.notify_all()
+
+    def _reserve(self, n: int) -> None:
+        """Book ``n`` bytes of memory, evicting and waiting as needed (lock held)."""
+        c = self._c
+        limit = self.limit
+        while True:
+            self._reap()
+            if self._io_error is not None:
+                error, self._io_error = self._io_error, None
+                raise error
+            if c.resident_bytes + n <= limit:
+                c.resident_bytes += n
+                if c.resident_bytes > c.peak_resident_bytes:
+                    c.peak_resident_bytes = c.resident_bytes
+                return
+            need = c.resident_bytes + n - limit - c.pending_out_bytes
+            if need > 0:
+                self._evict(need, preemptive_too=True)
+                if c.resident_bytes + n <= limit:
+                    continue
+                need = c.resident_bytes + n - limit - c.pending_out_bytes
+            if need <= 0 or c.pending_in_bytes:
+                self._wait()  # writes in flight will free enough, or loads may
+                continue
+            if self.overcommit == "raise":
+                raise OutOfMemoryBudget(n, self._pinned_bytes(), limit)
+            self._wait()
+
+    def _evict(self, need: int, preemptive_too: bool) -> int:
+        """Start swapping out unpinned blocks from the cold end (lock held)."""
+        freed = 0
+        for b in self._ring.cold():
+            if freed >= need:
+                return freed
+            if b.state == RESIDENT and not b.pins:
+                freed += self._swap_out(b)
+        if preemptive_too:
+            for b in list(self._preemptive):
+                if freed >= need:
+                    break
+                if b.state == RESIDENT and not b.pins:
+                    self._c.decays += 1
+                    self._c.decayed_bytes += b.nbytes
+                    freed += self._swap_out(b)
+        return freed
+
+    def _swap_out(self, b: Block) -> int:
+        """Drop a clean block or start writing a dirty one; returns the bytes leaving."""
+        c = self._c
+        n = b.nbytes
+        clean = not b.dirty and (b.extents is not None or b.origin is not None)
+        if not clean and b.extents is None:
+            b.extents = self._get_swap().allocate(n)  # may raise SwapFullError
+            c.swapped_bytes += n
+        self._ring.leave_segment(b)
+        if b.preemptive:
+            self._unmark_preemptive(b)
+        if clean:
+            b.data = b.ro = None
+            b.state = ABSENT
+            c.resident_bytes -= n
+            c.dropped_clean += 1
+            if self._waiters:
+                self._cond.notify_all()
+            return n
+        b.state = WRITING
+        c.pending_out_bytes += n
+        data = b.data
+        self._io.submit(lambda: self._write_job(b, data))
+        return n
+
+    def _write_job(self, b: Block, data: np.ndarray) -> None:
+        try:
+            self._swap.write(b.extents, data)  # type: ignore[union-attr, arg-type]
+            error = None
+        except BaseException as exc:  # reported to the next request for memory
+            error = exc
+        with self._lock:
+            c = self._c
+            c.pending_out_bytes -= b.nbytes
+            if error is None:
+                b.data = b.ro = None
+                b.state = ABSENT
+                b.dirty = False
+                b.origin = None  # the swap copy is the content now
+                c.resident_bytes -= b.nbytes
+                c.swap_outs += 1
+                c.bytes_written += b.nbytes
+            else:
+                b.state = RESIDENT
+                self._ring.access(b)
+                self._io_error = error
+            self._record()
+            self._cond.notify_all()
+            if error is None:
+                self._pump()
+
+    def _get_swap(self) -> FileSwap:
+        if self._swap is None:
+            d, limit, size, policy = self._swap_args
+            self._swap = FileSwap(d, limit, size, policy, reclaim=self._reclaim)
+        return self._swap
+
+    def _reclaim(self, nbytes: int) -> int:
+        """Drop swap copies of resident blocks to make swap room (lock held)."""
+        freed = 0
+        for b in self._ring:
+            if freed >= nbytes:
+                break
+            if b.state == RESIDENT and b.extents is not None:
+                self._swap.release(b.extents)  # type: ignore[union-attr]
+                b.extents = None
+                b.dirty = True  # memory holds the only copy now
+                self._c.swapped_bytes -= b.nbytes
+                self._c.const_copies_dropped += 1
+                freed += b.nbytes
+        return freed
+
+    # -- preemptive loading --------------------------------------------------------------
+    def _unmark_preemptive(self, b: Block) -> None:
+        b.preemptive = False
+        del self._preemptive[b]
+        self._c.preemptive_bytes -= b.nbytes
+
+    def _decay(self, nbytes: int) -> None:
+        """Swap out preemptive blocks, stalest first, until ``nbytes`` have gone."""
+        gone = 0
+        for b in list(self._preemptive):
+            if gone >= nbytes:
+                break
+            if b.state == RESIDENT:
+                self._c.decays += 1
+                self._c.decayed_bytes += b.nbytes
+                gone += self._swap_out(b)
+        self._record()
+
+    def _pump(self) -> None:
+        """Load absent blocks predicted next, within the preemptive budget (lock held)."""
+        pre = self._pre
+        if pre.limit <= 0 or self.closed:
+            return
+        c = self._c
+        for b in self._ring.ahead(_AHEAD_WALK):
+            if b.state != ABSENT or not _stored(b):
+                continue
+            n = b.nbytes
+            if not pre.room(c.preemptive_bytes, n):
+                return
+            if c.resident_bytes + n > self.limit:
+                need = c.resident_bytes + n - self.limit - c.pending_out_bytes
+                if need > 0:
+                    try:
+                        self._evict(need, preemptive_too=False)
+                    except SwapFullError:
+                        return
+                if c.resident_bytes + n > self.limit:
+                    return  # a write completion will pump again
+            c.resident_bytes += n
+            if c.resident_bytes > c.peak_resident_bytes:
+                c.peak_resident_bytes = c.resident_bytes
+            b.state = LOADING
+            b.preemptive = True
+            self._preemptive[b] = None
+            c.preemptive_bytes += n
+            c.pending_in_bytes += n
+            c.preemptive_loads += 1
+            self._io.submit(lambda b=b: self._preload_job(b))
+
+    def _preload_job(self, b: Block) -> None:
+        try:
+            data = self._load(b)
+            error = False
+        except BaseException:  # the demand load will meet and raise the same error
+            error = True
+        with self._lock:
+            c = self._c
+            c.pending_in_bytes -= b.nbytes
+            if error or self.closed:
+                b.state = ABSENT if not self.closed else FREED
+                if b.preemptive:
+                    self._unmark_preemptive(b)
+                if not self.closed:
+                    self._unreserve(b.nbytes)
+            else:
+                b.data = data
+                b.ro = None
+                b.state = RESIDENT
+            self._record()
+            self._cond.notify_all()
+
+    def _record(self) -> None:
+        if self._trace is not None:
+            self._trace.record(self._c)
+
+
+class ManagedPtr:
+    """One managed block: a numpy array that may live in memory or in swap.
+
+    Parameters
+    ----------
+    shape : int or tuple of int
+        Shape of the block.
+    dtype : numpy dtype
+        Element type (no Python objects).
+    fill : scalar, optional
+        Initial value of every element; default zeros. The block takes memory only when
+        first pinned.
+    manager : MemoryManager, optional
+        Default :func:`ooc.get_manager`.
+    """
+
+    __slots__ = ("__weakref__", "_b", "_m")
+
+    def __init__(self, shape: int | Iterable[int], dtype: Any = np.float64, fill: Any = None,
+                 manager: MemoryManager | None = None, *, _origin: Origin | None = None,
+                 _okey: Any = None) -> None:
+        self._b: Block | None = None
+        m = manager if manager is not None else get_manager()
+        shape = _check_shape(shape)
+        dtype = np.dtype(dtype)
+        if dtype.hasobject:
+            raise TypeError(f"dtype {dtype} holds Python objects; managed blocks hold raw bytes")
+        if _origin is None:
+            if fill is None:
+                _origin = ZEROS
+            else:
+                try:
+                    np.array(fill).astype(dtype, casting="same_kind")
+                except (TypeError, ValueError) as error:
+                    raise TypeError(f"fill={fill!r} does not fit dtype {dtype}") from error
+                _origin = FillOrigin(fill)
+        self._m = m
+        self._b = m._new_block(shape, dtype, _origin, _okey)
+
+    @property
+    def shape(self) -> tuple[int, ...]:
+        """Shape of the block."""
+        return self._b.shape  # type: ignore[union-attr]
+
+    @property
+    def dtype(self) -> np.dtype:
+        """Element type."""
+        return self._b.dtype  # type: ignore[union-attr]
+
+    @property
+    def nbytes(self) -> int:
+        """Size of the block data in bytes."""
+        return self._b.nbytes  # type: ignore[union-attr]
+
+    @property
+    def manager(self) -> MemoryManager:
+        """The manager this block belongs to."""
+        return self._m
+
+    @property
+    def resident(self) -> bool:
+        """Whether the block's data is in memory now."""
+        return self._b.state == RESIDENT  # type: ignore[union-attr]
+
+    def free(self) -> None:
+        """Release the block's memory and swap space now (it must not be pinned)."""
+        b = self._b
+        if b is not None:
+            with self._m._lock:
+                self._m._free(b)
+
+    def __del__(self) -> None:
+        # No lock here: a collection may run while this thread holds the manager lock.
+        b = getattr(self, "_b", None)
+        if b is not None and b.state != FREED:
+            self._m._graveyard.append(b)
+
+    def __repr__(self) -> str:
+        b = self._b
+        state = ("absent", "resident", "loading", "writing", "freed")[b.state] if b else "?"
+        return f"ManagedPtr(shape={self.shape}, dtype={self.dtype}, {state})"
+
+
+class AdhereTo:
+    """Pin a block for the duration of a ``with`` statement (Rambrain's adhereTo).
+
+    Parameters
+    ----------
+    ptr : ManagedPtr
+        The block.
+    const : bool
+        Give a read-only array; an unchanged swap copy is then kept, so the next
+        eviction writes nothing.
+    load : bool
+        Load the block on entering the ``with`` block (default). With False the ``with``
+        statement yields this object and the block is loaded by :meth:`get`.
+    """
+
+    __slots__ = ("_a", "_b", "_const", "_load", "_m", "_ptr")
+
+    def __init__(self, ptr: ManagedPtr, const: bool = False, load: bool = True) -> None:
+        self._ptr = ptr
+        self._b = ptr._b
+        self._m = ptr._m
+        self._const = const
+        self._load = load
+        self._a: np.ndarray | None = None
+
+    def __enter__(self) -> Any:
+        if self._load:
+            self._a = self._m._pin(self._b, self._const)
+            return self._a
+        return self
+
+    def get(self) -> np.ndarray:
+        """Return the pinned array, loading the block first if needed."""
+        if self._a is None:
+            self._a = self._m._pin(self._b, self._const)
+        return self._a
+
+    def __exit__(self, *exc: object) -> None:
+        if self._a is not None:
+            self._a = None
+            self._m._unpin(self._b)
+
+
+adhere_to = AdhereTo
+
+
+class ingredients:
+    """Pin several blocks atomically (Rambrain's LISTOFINGREDIENTS, VII-3.2).
+
+    Threads that each need several blocks at once cannot deadlock: the pins of one
+    ``ingredients`` are taken under a lock shared by all of them, so no thread holds part
+    of its list while waiting for memory held by another thread's partial list.
+
+    Parameters
+    ----------
+    *ptrs : ManagedPtr
+        The blocks (of one manager).
+    const : bool
+        Read-only arrays.
+
+    Examples
+    --------
+    >>> with ooc.ingredients(p, q) as (a, b):  # doctest: +SKIP
+    ...     a += b
+    """
+
+    __slots__ = ("_const", "_pinned", "_ptrs")
+
+    def __init__(self, *ptrs: ManagedPtr, const: bool = False) -> None:
+        if not ptrs:
+            raise ValueError("ingredients needs at least one ManagedPtr")
+        managers = {id(p._m) for p in ptrs}
+        if len(managers) != 1:
+            raise ValueError("ingredients takes blocks of a single memory manager")
+        self._ptrs = ptrs
+        self._const = const
+        self._pinned: list[Block] = []
+
+    def __enter__(self) -> tuple[np.ndarray, ...]:
+        m = self._ptrs[0]._m
+        distinct = {id(p._b): p._b.nbytes for p in self._ptrs}  # type: ignore[union-attr]
+        total = sum(distinct.values())
+        if total > m.limit:
+            raise OutOfMemoryBudget(total, 0, m.limit, f"ingredients of {len(distinct)} blocks")
+        arrays = []
+        with m._ingredients_lock:
+            try:
+                for p in self._ptrs:
+                    arrays.append(m._pin(p._b, self._const))  # type: ignore[arg-type]
+                    self._pinned.append(p._b)  # type: ignore[arg-type]
+            except BaseException:
+                self.__exit__()
+                raise
+        return tuple(arrays)
+
+    def __exit__(self, *exc: object) -> None:
+        m = self._ptrs[0]._m
+        while self._pinned:
+            m._unpin(self._pinned.pop())
+
+
+def _stored(b: Block) -> bool:
+    """Whether loading ``b`` means I/O (a swap copy or a source), not just a fill."""
+    return b.extents is not None or (b.origin is not None
+                                     and not isinstance(b.origin, FillOrigin))
+
+
+def _check_shape(shape: int | Iterable[int]) -> tuple[int, ...]:
+    if isinstance(shape, (int, np.integer)):
+        shape = (int(shape),)
+    try:
+        out = tuple(int(s) for s in shape)  # type: ignore[union-attr]
+    except TypeError as error:
+        raise TypeError(f"shape must be an int or a tuple of ints, got {shape!r}") from error
+    if any(s < 0 for s in out):
+        raise ValueError(f"shape {out} has a negative dimension")
+    return out
