@@ -184,10 +184,27 @@ def _speed_build(species: Any) -> FieldSpec:
     return FieldSpec("VelocityMagnitude", source, velocity.unit)
 
 
+def _estimate_needs(species: Any) -> str:
+    missing = [n for n in ("Coordinates", "Masses") if _stored(species, n) is None]
+    return " and ".join(missing)
+
+
+def _estimate_builder(name: str) -> Callable[[Any], FieldSpec]:
+    def build(species: Any) -> FieldSpec:
+        from analysis.sph import estimated_field
+
+        return estimated_field(species, name)
+
+    return build
+
+
 DERIVED: dict[str, Derivation] = {
     "Temperature": Derivation(_temperature_needs, _temperature_build),
     "Volume": Derivation(_volume_needs, _volume_build),
     "VelocityMagnitude": Derivation(_speed_needs, _speed_build),
+    # SPH estimates (64 neighbours, the snapshot's kernel) where none is stored.
+    "SmoothingLength": Derivation(_estimate_needs, _estimate_builder("SmoothingLength")),
+    "Density": Derivation(_estimate_needs, _estimate_builder("Density")),
 }
 
 

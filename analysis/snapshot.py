@@ -43,6 +43,7 @@ class _Store:
         self.arrays: dict[tuple[int, str], Any] = {}
         self.extra_fields: dict[tuple[int, str], FieldSpec] = {}
         self.catalogue: Any = None
+        self.estimates: dict[int, dict[str, Any]] = {}
 
     def array(self, number: int, spec: FieldSpec) -> Any:
         """The :class:`ooc.ManagedArray` over a stored field, made on first use."""
