@@ -193,6 +193,13 @@ class Snapshot:
             The same type as ``self`` (a :class:`Species` stays one).
         """
         parsed = tuple(_select.as_filter(f) for f in filters)
+        known: set[str] | None = None
+        for filter_ in parsed:
+            if isinstance(filter_, _select.Mask) and filter_.number is None:
+                if known is None:
+                    known = set().union(*(self.part(t).field_names() for t in self._types))
+                # A misspelt name would otherwise silently select nothing.
+                filter_.validate(known)
         return self._with_filters(self._filters + parsed)
 
     def _with_filters(self, filters: tuple[Any, ...]) -> Snapshot:
