@@ -1,0 +1,316 @@
+"""Power spectra of gridded fields and kinetic power spectra of snapshots (seed VI-4.3).
+
+Convention: for a field f on an ``n^3`` grid of a box of side L (volume V, cell volume
+dV), ``f_k = dV * FFT(f)`` approximates the continuous Fourier transform and
+``P(k) = <|f_k|^2> / V`` averaged over the modes of a spherical shell in k, so that
+``<f^2> = integral d^3k / (2 pi)^3 P(k)``. ``energy = 4 pi k^2 P(k) / (2 pi)^3`` is the
+shell-integrated spectrum (``integral energy dk = <f^2>``); a Kolmogorov velocity field
+has ``P(k) ~ k^(-11/3)``, ``energy ~ k^(-5/3)``.
+
+Mass-assignment windows (NGP, CIC, TSC; ``p = 1, 2, 3``) are deconvolved by dividing by
+``W(k)^2 = prod_i sinc(k_i dx / 2)^(2p)``; a Poisson shot noise is removed with its
+aliased form ``(V / N) * C(k)`` (Jing 2005) before the deconvolution.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import astropy.units as u
+import numpy as np
+
+__all__ = [
+    "WINDOW_ORDERS",
+    "PowerSpectrum",
+    "kinetic_power_spectrum",
+    "power_spectrum",
+]
+
+# Order p of the mass-assignment window: W(k) = sinc(k dx / 2)^p per axis.
+WINDOW_ORDERS: dict[str, int] = {"ngp": 1, "cic": 2, "tsc": 3}
+
+
+@dataclass(frozen=True, slots=True)
+class PowerSpectrum:
+    """A spherically binned power spectrum.
+
+    Attributes
+    ----------
+    k : numpy.ndarray or Quantity
+        Mean wavenumber of the modes in each bin, shape (n_bins,), 1 / length
+        (angular: ``k = 2 pi / wavelength``).
+    power : numpy.ndarray or Quantity
+        P(k), shape (n_bins,), field unit squared times volume.
+    n_modes : numpy.ndarray
+        Independent Fourier modes per bin, shape (n_bins,), int64.
+    k_edges : numpy.ndarray or Quantity
+        Bin edges, shape (n_bins + 1,).
+    shot_noise : float
+        Poisson shot-noise level V / N that was removed (0 when none).
+    """
+
+    k: Any
+    power: Any
+    n_modes: np.ndarray
+    k_edges: Any
+    shot_noise: float = 0.0
+
+    @property
+    def energy(self) -> Any:
+        """Shell-integrated spectrum ``4 pi k^2 P(k) / (2 pi)^3``, shape (n_bins,)."""
+        return 4.0 * np.pi * self.k**2 * self.power / (2.0 * np.pi) ** 3
+
+    def write_csv(self, path: Any) -> None:
+        """Write ``k, power, energy, n_modes`` columns (with units in the header)."""
+        k_unit = str(getattr(self.k, "unit", ""))
+        p_unit = str(getattr(self.power, "unit", ""))
+        e_unit = str(getattr(self.energy, "unit", ""))
+        table = np.column_stack(
+            [np.asarray(getattr(a, "value", a), dtype=np.float64)
+             for a in (self.k, self.power, self.energy, self.n_modes)]
+        )
+        np.savetxt(
+            path, table, delimiter=",", fmt=["%.8e", "%.8e", "%.8e", "%d"],
+            header=f"k [{k_unit}],power [{p_unit}],energy [{e_unit}],n_modes", comments="",
+        )
+
+
+def _strip(value: Any, name: str) -> tuple[np.ndarray, u.UnitBase | None]:
+    if isinstance(value, u.Quantity):
+        return np.asarray(value.value), value.unit
+    return np.asarray(value), None
+
+
+def _aliased_shot_factor(k_axes: list[np.ndarray], cell: float, order: int) -> np.ndarray:
+    """Sum over aliases of W^2 for a Poisson sample (Jing 2005, closed forms)."""
+    factor = 1.0
+    for k in k_axes:
+        s2 = np.sin(0.5 * k * cell) ** 2
+        if order == 1:
+            term = np.ones_like(s2)
+        elif order == 2:
+            term = 1.0 - 2.0 / 3.0 * s2
+        else:
+            term = 1.0 - s2 + 2.0 / 15.0 * s2**2
+        factor = factor * term
+    return factor
+
+
+def power_spectrum(
+    grid: Any,
+    box_size: Any,
+    *,
+    bins: int | np.ndarray | None = None,
+    log_bins: bool = False,
+    window: str | None = None,
+    n_particles: int | None = None,
+    contrast: bool = False,
+) -> PowerSpectrum:
+    """Power spectrum of a periodic cubic grid.
+
+    Parameters
+    ----------
+    grid : numpy.ndarray or Quantity
+        Field values at cell centres, shape (n, n, n).
+    box_size : float or Quantity
+        Side of the (periodic) box the grid covers, length.
+    bins : int or numpy.ndarray, optional
+        Number of k-bins between the fundamental ``2 pi / L`` and the Nyquist
+        wavenumber ``pi n / L``, or explicit edges (in 1 / the length unit of
+        ``box_size``). Default: one bin per fundamental, ``n // 2`` bins.
+    log_bins : bool
+        Logarithmically spaced bins (when ``bins`` is a number).
+    window : {"ngp", "cic", "tsc"}, optional
+        Mass-assignment window to deconvolve.
+    n_particles : int, optional
+        Number of particles the grid was deposited from: the aliased Poisson shot noise
+        of ``n_particles`` is subtracted (meaningful for density contrasts).
+    contrast : bool
+        Use ``grid / mean - 1`` (the density contrast) instead of ``grid``.
+
+    Returns
+    -------
+    PowerSpectrum
+        k, P(k), modes per bin; Quantities when ``grid`` or ``box_size`` carry units.
+
+    Raises
+    ------
+    ValueError
+        A grid that is not cubic, a non-positive box, an unknown window, or
+        ``contrast`` with a zero mean.
+    """
+    values, value_unit = _strip(grid, "grid")
+    box_value, box_unit = _strip(box_size, "box_size")
+    box = float(box_value)
+    if values.ndim != 3 or len(set(values.shape)) != 1:
+        raise ValueError(f"grid must be a cubic 3-D array, got shape {values.shape}")
+    if not box > 0:
+        raise ValueError(f"box_size must be positive, got {box}")
+    if not np.all(np.isfinite(values)):
+        raise ValueError("grid contains non-finite values")
+    if window is not None and window not in WINDOW_ORDERS:
+        raise ValueError(f"window must be one of {sorted(WINDOW_ORDERS)}, got {window!r}")
+    n = values.shape[0]
+    field = values.astype(np.float64)
+    if contrast:
+        mean = field.mean()
+        if mean == 0:
+            raise ValueError("contrast=True needs a grid with a non-zero mean")
+        field = field / mean - 1.0
+        value_unit = None
+    cell = box / n
+    volume = box**3
+    modes = np.fft.rfftn(field) * cell**3
+    power_3d = np.abs(modes) ** 2 / volume
+    del modes
+
+    k_full = 2.0 * np.pi * np.fft.fftfreq(n, d=cell)
+    k_half = 2.0 * np.pi * np.fft.rfftfreq(n, d=cell)
+    kx = k_full[:, None, None]
+    ky = k_full[None, :, None]
+    kz = k_half[None, None, :]
+    k_norm = np.sqrt(kx**2 + ky**2 + kz**2)
+
+    shot = 0.0
+    if n_particles is not None:
+        if n_particles <= 0:
+            raise ValueError(f"n_particles must be positive, got {n_particles}")
+        shot = volume / n_particles
+        order = WINDOW_ORDERS[window] if window is not None else 1
+        power_3d = power_3d - shot * _aliased_shot_factor([kx, ky, kz], cell, order)
+    if window is not None:
+        order = WINDOW_ORDERS[window]
+        w2 = (np.sinc(kx * cell / (2 * np.pi)) * np.sinc(ky * cell / (2 * np.pi))
+              * np.sinc(kz * cell / (2 * np.pi))) ** (2 * order)
+        power_3d = power_3d / w2
+
+    # rfft stores half the modes: the others are complex conjugates, same power.
+    weight = np.full(k_half.shape[0], 2.0)
+    weight[0] = 1.0
+    if n % 2 == 0:
+        weight[-1] = 1.0
+    weight_3d = np.broadcast_to(weight[None, None, :], power_3d.shape)
+
+    fundamental = 2.0 * np.pi / box
+    nyquist = np.pi * n / box
+    if bins is None:
+        edges = fundamental * (np.arange(n // 2 + 1) + 0.5)
+    elif np.ndim(bins) == 0:
+        count = int(bins)
+        if count < 1:
+            raise ValueError(f"bins must be >= 1, got {count}")
+        if log_bins:
+            edges = np.geomspace(fundamental * 0.999, nyquist, count + 1)
+        else:
+            edges = np.linspace(fundamental * 0.5, nyquist, count + 1)
+    else:
+        edges = np.asarray(bins, dtype=np.float64)
+        if edges.ndim != 1 or edges.shape[0] < 2 or np.any(np.diff(edges) <= 0):
+            raise ValueError("bins must be an increasing 1-D array of at least two edges")
+    which = np.digitize(k_norm.ravel(), edges) - 1
+    inside = (which >= 0) & (which < edges.shape[0] - 1)
+    which = which[inside]
+    n_bins = edges.shape[0] - 1
+    w = weight_3d.ravel()[inside]
+    counts = np.bincount(which, weights=w, minlength=n_bins)
+    sum_k = np.bincount(which, weights=w * k_norm.ravel()[inside], minlength=n_bins)
+    sum_p = np.bincount(which, weights=w * power_3d.ravel()[inside], minlength=n_bins)
+    filled = counts > 0
+    k_mean = sum_k[filled] / counts[filled]
+    p_mean = sum_p[filled] / counts[filled]
+    # Pairs of conjugate modes count once: the field is real.
+    n_modes = np.round(counts[filled] / 2.0 + 0.5 * (counts[filled] % 2)).astype(np.int64)
+
+    k_out: Any = k_mean
+    edges_out: Any = edges
+    p_out: Any = p_mean
+    if box_unit is not None or value_unit is not None:
+        length = box_unit if box_unit is not None else u.dimensionless_unscaled
+        k_out = k_mean / length
+        edges_out = edges / length
+        p_out = p_mean * (value_unit or u.dimensionless_unscaled) ** 2 * length**3
+    return PowerSpectrum(k_out, p_out, n_modes, edges_out, shot)
+
+
+def kinetic_power_spectrum(
+    snapshot: Any,
+    resolution: int = 256,
+    *,
+    method: str = "snsb",
+    unity: bool = False,
+    species: str = "gas",
+    kernel: str | None = None,
+    bins: int | np.ndarray | None = None,
+    log_bins: bool = False,
+) -> PowerSpectrum:
+    """Kinetic power spectrum of a snapshot's velocities gridded with a mapper method.
+
+    Each velocity component is gridded as ``sum_j V_j v_j W(x - x_j)`` (the SPH estimate
+    of the velocity field, ``V_j = m_j / rho_j``); with ``unity=True`` it is divided by
+    the gridded ``sum_j V_j W(x - x_j)``, so that a constant field maps to a constant
+    field (Price 2007; the right panel of seed figure VI.7). The spectrum returned is
+    the sum over the three components.
+
+    Parameters
+    ----------
+    snapshot : Snapshot
+        A periodic snapshot with Coordinates, Velocities, Masses, Density and
+        SmoothingLength for ``species``.
+    resolution : int
+        Cells per side.
+    method : str
+        A :func:`mapper.grid` method (``"snsb"``, ``"sph"``, ``"ngp"``, ``"cic"``,
+        ``"tsc"``, ...); NGP/CIC/TSC windows are deconvolved.
+    unity : bool
+        Apply the unity normalisation.
+    species : str
+        Particle species to use.
+    kernel : str, optional
+        SPH kernel; the snapshot's when omitted.
+    bins, log_bins :
+        As for :func:`power_spectrum`.
+
+    Returns
+    -------
+    PowerSpectrum
+        ``k`` in 1/kpc and ``power`` in (km/s)^2 kpc^3 (physical velocities and
+        lengths); ``energy`` is the shell-integrated kinetic spectrum, whose integral
+        is ``<v^2>`` (the sum over the three components).
+    """
+    import mapper
+
+    if not getattr(snapshot, "periodic", False) or snapshot.box_size is None:
+        raise ValueError("the kinetic power spectrum needs a periodic snapshot with a box size")
+    view = getattr(snapshot, species)
+    if len(view) == 0:
+        raise ValueError(f"the snapshot has no {species} particles")
+    box_side = float(np.asarray(snapshot.box_size).ravel()[0])
+    positions = np.asarray(view["Coordinates"], dtype=np.float64)
+    hsml = np.asarray(view["SmoothingLength"], dtype=np.float64)
+    volume = np.asarray(view["Masses"], dtype=np.float64) / np.asarray(
+        view["Density"], dtype=np.float64
+    )
+    velocities = view["Velocities"].to("km/s").value
+    kernel = kernel or getattr(snapshot, "kernel", None) or "cubic_spline"
+    box = ((0.0, box_side),) * 3
+    window = method if method in WINDOW_ORDERS else None
+    total = None
+    spectrum = None
+    for axis in range(3):
+        component = mapper.grid(
+            positions, hsml, volume * velocities[:, axis], box=box, shape=resolution,
+            method=method, kernel=kernel, periodic=True, normalise=unity,
+            volumes=volume if unity else None,
+        )
+        spectrum = power_spectrum(component, box_side, bins=bins, log_bins=log_bins,
+                                  window=window)
+        total = spectrum.power if total is None else total + spectrum.power
+    # Physical length per comoving code length, for k and P(k).
+    side = snapshot.box_size_quantity
+    length = (side.ravel()[0] / box_side).to(u.kpc) if side is not None else u.kpc
+    scale = float(length.value) if isinstance(length, u.Quantity) else 1.0
+    return PowerSpectrum(
+        spectrum.k / scale / u.kpc, total * scale**3 * (u.km / u.s) ** 2 * u.kpc**3,
+        spectrum.n_modes, spectrum.k_edges / scale / u.kpc, 0.0,
+    )
