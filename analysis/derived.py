@@ -126,14 +126,15 @@ def _temperature_build(species: Any) -> FieldSpec:
     description = f"Temperature from {energy.source.description}"
     if mu is not None:
         def function(e: np.ndarray) -> np.ndarray:
-            return temperature_from_internal_energy(e * to_cgs, mu)
+            return temperature_from_internal_energy(e.astype(np.float64) * to_cgs, mu)
         inputs = [energy.source]
     else:
         electrons = _stored(species, "ElectronAbundance")
         assert electrons is not None
 
         def function(e: np.ndarray, ne: np.ndarray) -> np.ndarray:
-            return temperature_from_internal_energy(e * to_cgs, mean_molecular_weight(ne))
+            energy_cgs = e.astype(np.float64) * to_cgs
+            return temperature_from_internal_energy(energy_cgs, mean_molecular_weight(ne))
         inputs = [energy.source, electrons.source]
     source = DerivedSource(function, inputs, energy.source.shape, np.float64, description)
     return FieldSpec("Temperature", source, FieldUnit(u.K))
