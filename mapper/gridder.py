@@ -1,0 +1,541 @@
+"""Streaming gridding: particle chunk after particle chunk, grids larger than memory.
+
+A :class:`Gridder` accumulates chunks of particles into a 3D grid or a native-2D
+projection. Each particle's contribution depends on that particle and the grid alone
+(SNSB's S value is a sum over the full grid of the particle's own kernel), so the sum
+of per-chunk deposits equals the in-core result to rounding.
+
+When the grid fits the memory budget it is one block and each chunk is deposited as
+it arrives. When it does not, the grid is cut along axis 0 into slabs, each an
+``ooc`` block. Every particle is appended (with its S value, computed over the full
+grid) to the bucket of each slab its support overlaps; buckets are ``ooc`` blocks
+too, so they spill to swap when memory runs short. A *pass* then pins each slab once
+and deposits its whole bucket: a slab is swapped in once per pass, not once per chunk.
+A pass runs when the buckets exceed ``pass_bytes`` and at :meth:`Gridder.result`.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable
+from types import TracebackType
+from typing import Any
+
+import numpy as np
+
+import ooc
+from mapper import snsb
+from mapper._checks import Geometry, check_kernel, make_geometry
+from mapper._chunks import iter_chunks, n_chunks_hint, validate_chunk
+from mapper._slabs import SlabLayout, slab_members, support_reach
+
+__all__ = ["Gridder", "grid_chunks", "project_chunks"]
+
+# The grid is kept as one block when it takes at most this fraction of the budget.
+_IN_CORE_FRACTION = 0.5
+# A slab takes at most this fraction of the budget: the deposit kernels add two
+# thread-private copies of the slab (outside the manager), and buckets need room.
+_SLAB_FRACTION = 1.0 / 16.0
+# Bucket blocks are sealed into ooc blocks once they hold this many particles.
+_BUCKET_PARTICLES = 1 << 16
+# Inputs of at least this many chunks (or of unknown length) show a progress bar.
+_PROGRESS_MIN_CHUNKS = 16
+_METHODS = ("snsb", "sph", "broadened", "ngp", "cic", "tsc")
+
+
+class _Bucket:
+    """Particles waiting for one slab: sealed ooc blocks plus a short numpy tail."""
+
+    __slots__ = ("blocks", "n_pending", "pending")
+
+    def __init__(self) -> None:
+        self.blocks: list[tuple[Any, int]] = []
+        self.pending: list[np.ndarray] = []
+        self.n_pending = 0
+
+
+class Gridder:
+    """Accumulate particle chunks into a grid that may exceed the memory budget.
+
+    Parameters
+    ----------
+    box : sequence
+        ``((x0, x1), (y0, y1), (z0, z1))``, length units.
+    shape : int or tuple of int
+        Cells per axis: 3 ints for a 3D grid, 2 for a projection.
+    method : str
+        ``"snsb"``, ``"sph"``, ``"broadened"``, ``"ngp"``, ``"cic"`` or ``"tsc"``.
+    kernel : str
+        SPH kernel name (see :mod:`mapper.kernels`).
+    periodic : bool
+        Whether the box is periodic (supports wrap across it).
+    projection_axis : int, optional
+        Build the native-2D projection along this axis (as :func:`mapper.project`)
+        instead of a 3D grid.
+    manager : ooc.MemoryManager, optional
+        Memory manager holding slabs and buckets; the process default when omitted.
+    slab_rows : int, optional
+        Cells per slab along axis 0; chosen from the budget when omitted.
+    pass_bytes : int, optional
+        Bucket volume that triggers a pass over the slabs (default: the budget).
+    bucket_block : int
+        Particles per sealed bucket block (the unit swapped out when buckets spill).
+
+    Notes
+    -----
+    The result has the units of :func:`mapper.grid` (amount per unit volume) or
+    :func:`mapper.project` (amount per unit area).
+    """
+
+    def __init__(
+        self,
+        box: Any,
+        shape: Any,
+        *,
+        method: str = "snsb",
+        kernel: str = "cubic_spline",
+        periodic: bool = False,
+        projection_axis: int | None = None,
+        manager: Any = None,
+        slab_rows: int | None = None,
+        pass_bytes: int | None = None,
+        bucket_block: int = _BUCKET_PARTICLES,
+    ) -> None:
+        if method not in _METHODS:
+            raise ValueError(f"method must be one of {_METHODS}, got {method!r}")
+        self.method = method
+        self.kernel = check_kernel(kernel)
+        self.periodic = bool(periodic)
+        self.projection_axis = projection_axis
+        self.box = np.asarray(box, dtype=np.float64)
+        self.geometry: Geometry = make_geometry(box, shape, periodic=periodic, axis=projection_axis)
+        self.shape: tuple[int, ...] = self.geometry.shape
+        self._manager = manager if manager is not None else ooc.get_manager()
+        limit = int(self._manager.limit)
+        row_bytes = 8 * math.prod(self.shape[1:])
+        grid_bytes = row_bytes * self.shape[0]
+        self.in_core = slab_rows is None and grid_bytes <= _IN_CORE_FRACTION * limit
+        if slab_rows is None:
+            slab_rows = self.shape[0] if self.in_core else int(_SLAB_FRACTION * limit // row_bytes)
+            if slab_rows < 1:
+                raise ValueError(
+                    f"shape: one row of the grid ({row_bytes} bytes) does not fit "
+                    f"{_SLAB_FRACTION:g} of the memory budget ({limit} bytes)"
+                )
+        self.layout = SlabLayout(self.shape[0], min(int(slab_rows), self.shape[0]))
+        self.pass_bytes = int(pass_bytes) if pass_bytes is not None else limit
+        if bucket_block < 1:
+            raise ValueError(f"bucket_block must be >= 1, got {bucket_block}")
+        self._bucket_block = int(bucket_block)
+        self._n_columns = 6 if method == "snsb" else 5
+        self._grid = ooc.ManagedArray(
+            self.shape, np.float64, block_rows=self.layout.rows, manager=self._manager
+        )
+        self._slabs = [self._grid.block(s) for s in range(self.layout.n_slabs)]
+        self._buckets = [_Bucket() for _ in self._slabs]
+        self._bucket_bytes = 0
+        self._s_blocks: list[Any] = []
+        self._result: Any = None
+        self._counters = {
+            "n_chunks": 0,
+            "n_particles": 0,
+            "amount_added": 0.0,
+            "amount_s_zero": 0.0,
+            "passes": 0,
+            "slab_pins": 0,
+            "bucketed_particles": 0,
+            "peak_bucket_bytes": 0,
+        }
+
+    # -- accumulation ---------------------------------------------------------------
+
+    def add(self, positions: Any, smoothing_lengths: Any, amounts: Any) -> None:
+        """Add one chunk of particles.
+
+        Parameters
+        ----------
+        positions : array_like
+            Shape (n, 3), length units.
+        smoothing_lengths : array_like
+            Kernel support radii H, shape (n,), length units, > 0.
+        amounts : array_like
+            Extensive amount per particle (mass, ...), shape (n,).
+
+        Raises
+        ------
+        ValueError
+            When the chunk is malformed; the message names its index.
+        """
+        self.add_chunk((positions, smoothing_lengths, amounts))
+
+    def add_chunk(self, chunk: Any) -> None:
+        """Add one ``(positions, smoothing_lengths, amounts)`` triple (see :meth:`add`)."""
+        if self._result is not None:
+            raise RuntimeError("Gridder.add called after result()")
+        index = self._counters["n_chunks"]
+        pos, hsml, amount = validate_chunk(index, chunk)
+        self._counters["n_chunks"] += 1
+        n = pos.shape[0]
+        if n == 0:
+            return
+        self._counters["n_particles"] += n
+        self._counters["amount_added"] += float(amount.sum())
+        s_values = None
+        if self.method == "snsb":
+            s_values = snsb.compute_s_values(
+                pos,
+                hsml,
+                box=self.box,
+                shape=self.shape,
+                kernel=self.kernel,
+                periodic=self.periodic,
+                axis=self.projection_axis,
+            )
+            self._counters["amount_s_zero"] += float(amount[s_values < snsb.S_MIN].sum())
+            self._keep_s_values(s_values)
+        if self.layout.n_slabs == 1:
+            # The grid is one block: deposit straight away (a resident pin is cheap).
+            self._deposit_into(0, [(pos, hsml, amount, s_values)])
+            return
+        self._bucket(pos, hsml, amount, s_values)
+        if self._bucket_bytes >= self.pass_bytes:
+            self._pass()
+
+    def _keep_s_values(self, s_values: np.ndarray) -> None:
+        block = ooc.ManagedPtr(s_values.shape, np.float64, manager=self._manager)
+        with ooc.adhere_to(block) as view:
+            view[:] = s_values
+        self._s_blocks.append(block)
+
+    def _bucket(
+        self, pos: np.ndarray, hsml: np.ndarray, amount: np.ndarray, s_values: np.ndarray | None
+    ) -> None:
+        axis0 = self.geometry.axes[0]
+        reach = support_reach(hsml, self.method, np.asarray(self.geometry.cell))
+        offsets, members = slab_members(
+            pos[:, axis0],
+            reach,
+            origin=self.geometry.lower[0],
+            cell=self.geometry.cell[0],
+            layout=self.layout,
+            periodic=self.periodic,
+        )
+        columns = [pos[:, 0], pos[:, 1], pos[:, 2], hsml, amount]
+        if s_values is not None:
+            columns.append(s_values)
+        table = np.stack(columns)  # (n_columns, n): one row per quantity
+        self._counters["bucketed_particles"] += int(offsets[-1])
+        for s, bucket in enumerate(self._buckets):
+            index = members[offsets[s] : offsets[s + 1]]
+            if index.size == 0:
+                continue
+            bucket.pending.append(table[:, index])
+            bucket.n_pending += index.size
+            self._bucket_bytes += 8 * self._n_columns * index.size
+            if bucket.n_pending >= self._bucket_block:
+                self._seal(bucket)
+        self._counters["peak_bucket_bytes"] = max(
+            self._counters["peak_bucket_bytes"], self._bucket_bytes
+        )
+
+    def _seal(self, bucket: _Bucket) -> None:
+        # Move the numpy tail of a bucket into one ooc block that may be swapped out.
+        records = np.concatenate(bucket.pending, axis=1)
+        step = self._bucket_block
+        for start in range(0, records.shape[1], step):
+            part = records[:, start : start + step]
+            block = ooc.ManagedPtr(part.shape, np.float64, manager=self._manager)
+            with ooc.adhere_to(block) as view:
+                view[:] = part
+            bucket.blocks.append((block, part.shape[1]))
+        bucket.pending.clear()
+        bucket.n_pending = 0
+
+    def _unpack(self, records: np.ndarray) -> tuple:
+        pos = np.ascontiguousarray(records[:3].T)
+        hsml = np.ascontiguousarray(records[3])
+        amount = np.ascontiguousarray(records[4])
+        s_values = np.ascontiguousarray(records[5]) if self._n_columns == 6 else None
+        return pos, hsml, amount, s_values
+
+    def _deposit_into(self, slab: int, parts: Iterable[tuple]) -> None:
+        rows = self.layout.bounds(slab)
+        with ooc.adhere_to(self._slabs[slab]) as out:
+            self._counters["slab_pins"] += 1
+            for pos, hsml, amount, s_values in parts:
+                snsb.deposit(
+                    pos,
+                    hsml,
+                    amount,
+                    out,
+                    box=self.box,
+                    shape=self.shape,
+                    method=self.method,
+                    kernel=self.kernel,
+                    periodic=self.periodic,
+                    axis=self.projection_axis,
+                    slab=rows,
+                    s_values=s_values,
+                )
+
+    def _bucket_parts(self, bucket: _Bucket) -> Iterable[tuple]:
+        # Sealed blocks are pinned one at a time (const: never written back), deposited
+        # while pinned (the consumer runs inside this generator's with-block) and freed.
+        while bucket.blocks:
+            block, _ = bucket.blocks.pop(0)
+            with ooc.adhere_to(block, const=True) as records:
+                yield self._unpack(records)
+            _free(block)
+        while bucket.pending:
+            yield self._unpack(bucket.pending.pop(0))
+        bucket.n_pending = 0
+
+    def _pass(self) -> None:
+        for s, bucket in enumerate(self._buckets):
+            if bucket.blocks or bucket.pending:
+                self._deposit_into(s, self._bucket_parts(bucket))
+        self._bucket_bytes = 0
+        self._counters["passes"] += 1
+
+    # -- results ------------------------------------------------------------------
+
+    def result(self) -> Any:
+        """The finished grid.
+
+        Returns
+        -------
+        numpy.ndarray or ooc.ManagedArray
+            A numpy array (shape ``self.shape``) when the grid fits the budget, else an
+            ``ooc.ManagedArray`` made of the slabs along axis 0. Values are amount per
+            unit volume (3D) or per unit area (projection).
+        """
+        if self._result is None:
+            if self._bucket_bytes:
+                self._pass()
+            if self.in_core:
+                with ooc.adhere_to(self._slabs[0], const=True) as grid:
+                    self._result = np.array(grid)
+                self._grid.free()
+            else:
+                self._result = self._grid
+            self._slabs = []
+            self._grid = None
+        return self._result
+
+    def to_zarr(self, path: Any, *, overwrite: bool = False, attributes: dict | None = None) -> Any:
+        """Finish the grid and write it to a zarr v3 store slab by slab.
+
+        Parameters
+        ----------
+        path : str or os.PathLike
+            Destination store; it reads as complete only once fully written.
+        overwrite : bool
+            Replace an existing store.
+        attributes : dict, optional
+            Extra JSON attributes; the box, method, kernel and axis are always stored.
+
+        Returns
+        -------
+        pathlib.Path
+            The store written.
+        """
+        from mapper.zarr_io import default_chunks, write_grid
+
+        grid = self.result()
+        meta = {
+            "box": self.box.tolist(),
+            "method": self.method,
+            "kernel": self.kernel,
+            "periodic": self.periodic,
+            "projection_axis": self.projection_axis,
+            **(attributes or {}),
+        }
+        chunks = default_chunks(self.shape, 8, rows=self.layout.rows)
+        return write_grid(path, grid, chunks=chunks, attributes=meta, overwrite=overwrite)
+
+    def s_values(self) -> np.ndarray:
+        """S value of every particle added, in the order added (SNSB only).
+
+        Returns
+        -------
+        numpy.ndarray
+            Shape (n_particles,): the discrete kernel sum over the full grid (eq. VI-15).
+        """
+        if self.method != "snsb":
+            raise ValueError(f"s_values: method {self.method!r} has no S values")
+        parts = []
+        for block in self._s_blocks:
+            with ooc.adhere_to(block, const=True) as view:
+                parts.append(np.array(view))
+        return np.concatenate(parts) if parts else np.zeros(0)
+
+    def diagnostics(self) -> dict[str, Any]:
+        """Counters of the run.
+
+        Returns
+        -------
+        dict
+            ``n_chunks``, ``n_particles``, ``amount_added`` (sum of amounts),
+            ``amount_s_zero`` (amount of SNSB particles with S < 1e-4, put in their
+            nearest cell), ``passes``, ``slab_pins``, ``bucketed_particles``
+            (particle-slab memberships), ``peak_bucket_bytes``, ``n_slabs``,
+            ``slab_rows`` and ``in_core``.
+        """
+        return {
+            **self._counters,
+            "n_slabs": self.layout.n_slabs,
+            "slab_rows": self.layout.rows,
+            "in_core": self.in_core,
+        }
+
+    # -- cleanup ------------------------------------------------------------------
+
+    def close(self) -> None:
+        """Free every block this gridder holds (slabs, buckets, S values)."""
+        for bucket in self._buckets:
+            for block, _ in bucket.blocks:
+                _free(block)
+            bucket.blocks.clear()
+            bucket.pending.clear()
+        for block in self._s_blocks:
+            _free(block)
+        if self._grid is not None:
+            self._grid.free()
+            self._grid = None
+        self._slabs = []
+        self._s_blocks = []
+        self._bucket_bytes = 0
+
+    def __enter__(self) -> Gridder:
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        traceback: TracebackType | None,
+    ) -> None:
+        if exc_type is not None:
+            if isinstance(self._result, ooc.ManagedArray):
+                self._result.free()
+            self._result = None
+        self.close()
+
+
+def _free(block: Any) -> None:
+    block.free()
+
+
+def _run(
+    chunks: Any,
+    *,
+    progress: bool | None,
+    **options: Any,
+) -> Any:
+    from tqdm.auto import tqdm
+
+    hint = n_chunks_hint(chunks)
+    show = progress if progress is not None else (hint is None or hint >= _PROGRESS_MIN_CHUNKS)
+    with Gridder(**options) as gridder:
+        # disable=None lets tqdm hide itself when stderr is not a terminal.
+        bar = tqdm(total=hint, unit="chunk", disable=None if show else True, leave=False)
+        try:
+            for chunk in iter_chunks(chunks):
+                gridder.add_chunk(chunk)
+                bar.update()
+        finally:
+            bar.close()
+        # The slabs now belong to the result, which close() leaves alone.
+        return gridder.result()
+
+
+def grid_chunks(
+    chunks: Any,
+    *,
+    box: Any,
+    shape: Any,
+    method: str = "snsb",
+    kernel: str = "cubic_spline",
+    periodic: bool = False,
+    manager: Any = None,
+    progress: bool | None = None,
+    **gridder_options: Any,
+) -> Any:
+    """Grid a stream of particle chunks in 3D, as :func:`mapper.grid` would in one go.
+
+    Parameters
+    ----------
+    chunks : iterable or tuple
+        An iterable of ``(positions, smoothing_lengths, amounts)`` triples, or one
+        triple of big arrays (``ooc.ManagedArray``, h5py or zarr datasets) read block
+        by block.
+    box, shape, method, kernel, periodic
+        As for :func:`mapper.grid`.
+    manager : ooc.MemoryManager, optional
+        Memory manager (budget and swap); the process default when omitted.
+    progress : bool, optional
+        Show a progress bar; by default when the input has >= 16 chunks or an
+        unknown length (and stderr is a terminal).
+    **gridder_options
+        ``slab_rows``, ``pass_bytes``, ``bucket_block``: see :class:`Gridder`.
+
+    Returns
+    -------
+    numpy.ndarray or ooc.ManagedArray
+        Amount per unit volume, shape ``shape``, indexed ``[ix, iy, iz]``; an
+        ``ooc.ManagedArray`` of slabs when the grid does not fit the budget.
+    """
+    return _run(
+        chunks,
+        progress=progress,
+        box=box,
+        shape=shape,
+        method=method,
+        kernel=kernel,
+        periodic=periodic,
+        manager=manager,
+        **gridder_options,
+    )
+
+
+def project_chunks(
+    chunks: Any,
+    *,
+    box: Any,
+    shape: Any,
+    axis: int = 2,
+    method: str = "snsb",
+    kernel: str = "cubic_spline",
+    periodic: bool = False,
+    manager: Any = None,
+    progress: bool | None = None,
+    **gridder_options: Any,
+) -> Any:
+    """Project a stream of particle chunks natively in 2D, as :func:`mapper.project`.
+
+    Parameters
+    ----------
+    chunks : iterable or tuple
+        As for :func:`grid_chunks`.
+    box, shape, axis, method, kernel, periodic
+        As for :func:`mapper.project` (``shape`` has 2 entries).
+    manager, progress, **gridder_options
+        As for :func:`grid_chunks`.
+
+    Returns
+    -------
+    numpy.ndarray or ooc.ManagedArray
+        Amount per unit area over the two remaining axes in increasing order.
+    """
+    return _run(
+        chunks,
+        progress=progress,
+        box=box,
+        shape=shape,
+        method=method,
+        kernel=kernel,
+        periodic=periodic,
+        projection_axis=axis,
+        manager=manager,
+        **gridder_options,
+    )
