@@ -198,10 +198,7 @@ def _memory_budget(manager: Any) -> int | None:
     if manager is None:
         import ooc
 
-        get_manager = getattr(ooc, "get_manager", None)  # TEMPORARY
-        if get_manager is None:
-            return None
-        manager = get_manager()
+        manager = ooc.get_manager()
     limit = getattr(manager, "limit", None)
     return int(limit) if limit else None
 

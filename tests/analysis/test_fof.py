@@ -102,3 +102,31 @@ def test_bad_input_is_refused():
         fof(positions, 0.6, box_size=1.0, relative=False)
     with pytest.raises(IndexError, match="out of range"):
         fof(np.random.default_rng(0).uniform(0, 1, (100, 3)), box_size=1.0).members(5)
+
+
+def test_out_of_core_from_hdf5_under_a_small_budget(tmp_path):
+    import h5py
+
+    import ooc
+
+    rng = np.random.default_rng(21)
+    box = 10.0
+    positions = clustered(rng, 16000, box).astype(np.float32)
+    path = tmp_path / "positions.hdf5"
+    with h5py.File(path, "w") as f:
+        f["Coordinates"] = positions
+    expected_catalogue = fof(positions, 0.2, min_members=8, box_size=box, n_slabs=1)
+    with ooc.MemoryManager("512KiB") as manager, h5py.File(path, "r") as f:
+        catalogue = fof(f["Coordinates"], 0.2, min_members=8, box_size=box,
+                        manager=manager, block_rows=2000)
+        # The budget forced slabs and out-of-core labels.
+        assert catalogue.n_slabs > 2
+        assert isinstance(catalogue.group_ids, ooc.ManagedArray)
+        assert found_groups(catalogue) == found_groups(expected_catalogue)
+        assert np.array_equal(catalogue.lengths, expected_catalogue.lengths)
+        np.testing.assert_allclose(catalogue.centres, expected_catalogue.centres, atol=1e-5)
+        written = catalogue.write(tmp_path / "groups.hdf5")
+        with h5py.File(written) as out:
+            assert np.array_equal(out["Particles/GroupNumber"][:],
+                                  np.asarray(expected_catalogue.group_ids))
+            assert np.array_equal(out["Group/GroupLen"][:], expected_catalogue.lengths)
