@@ -1,5 +1,35 @@
 """SPH-to-grid transformations: kernels, windows, SNSB binning, streaming gridders."""
 
+from mapper.api import (
+    DEFAULT_S_EDGES,
+    SFractions,
+    grid,
+    mass_fractions_by_s,
+    project,
+    s_values,
+    weighted_grid,
+    weighted_project,
+)
 from mapper.kernels import KERNEL_NAMES, get_kernel, kernel_function, kernel_values
+from mapper.kernels2d import projected_kernel_table, projected_kernel_values
+from mapper.snsb import METHODS, compute_s_values, deposit
 
-__all__ = ["KERNEL_NAMES", "get_kernel", "kernel_function", "kernel_values"]
+__all__ = [
+    "DEFAULT_S_EDGES",
+    "KERNEL_NAMES",
+    "METHODS",
+    "SFractions",
+    "compute_s_values",
+    "deposit",
+    "get_kernel",
+    "grid",
+    "kernel_function",
+    "kernel_values",
+    "mass_fractions_by_s",
+    "project",
+    "projected_kernel_table",
+    "projected_kernel_values",
+    "s_values",
+    "weighted_grid",
+    "weighted_project",
+]

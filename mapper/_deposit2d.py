@@ -1,0 +1,195 @@
+"""Compiled native-2D SPH binning (classical and S-normed) with projected kernels.
+
+One compiled function per SPH kernel, made by :func:`deposit_kernel_2d` on first use: the
+projected-kernel table is a closure constant of that function, which numba freezes into
+the machine code (so LLVM knows it cannot alias the image and vectorises the gathers),
+and which the on-disk cache keys on. Never build these per call.
+
+Conventions inside the kernels: positions are turned into cell units ``p = (x - x0) / dx``
+so that cell ``i`` has its centre at ``i + 0.5``; ``h = H / dx`` per axis; the image
+accumulated is amount per unit area; ``scratch`` is flat, ``threads x rows x ny``, one
+private image per thread for the rows ``[row_lo, row_hi)`` of the full grid.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+
+import numba
+import numpy as np
+from numba import prange
+
+from mapper.kernels2d import TABLE_SIZE, projected_kernel_table
+
+__all__ = ["MODE_SNSB", "MODE_SPH", "S_MIN", "deposit_kernel_2d"]
+
+#: Classical SPH binning (eq. VI-12): kernel values at cell centres, no S-normalisation.
+MODE_SPH = 0
+#: S-normed SPH binning (eq. VI-17, VI-21).
+MODE_SNSB = 1
+#: Particles whose discrete kernel sum S is below this go to their nearest cell.
+S_MIN = 1e-4
+#: Particles per work unit; units are dealt to threads round-robin to balance load.
+CHUNK = 512
+
+_CACHE: dict[str, Callable[..., None]] = {}
+
+
+def _make(table: np.ndarray) -> Callable[..., None]:
+    scale = float(TABLE_SIZE)
+
+    @numba.njit(parallel=True, cache=True, nogil=True)
+    def deposit(
+        pos, hsml, amounts, s_in, s_out, scratch,
+        ax0, ax1, x0, y0, dx, dy, nx, ny, periodic,
+        use_los, los_axis, los_lo, los_hi,
+        row_lo, row_hi, mode, have_s, do_deposit, do_s_out, threads,
+    ):  # fmt: skip
+        n = pos.shape[0]
+        rows = row_hi - row_lo
+        cell_area = dx * dy
+        n_units = (n + CHUNK - 1) // CHUNK
+        for t in prange(threads):
+            base = t * rows * ny
+            for unit in range(t, n_units, threads):
+                for p in range(unit * CHUNK, min(n, (unit + 1) * CHUNK)):
+                    if use_los and not periodic:
+                        z = pos[p, los_axis]
+                        if not (z >= los_lo and z < los_hi):
+                            if do_s_out:
+                                s_out[p] = 0.0
+                            continue
+                    H = hsml[p]
+                    px = (pos[p, ax0] - x0) / dx
+                    py = (pos[p, ax1] - y0) / dy
+                    if periodic:
+                        px = px - nx * math.floor(px / nx)
+                        py = py - ny * math.floor(py / ny)
+                        if px >= nx:
+                            px = 0.0
+                        if py >= ny:
+                            py = 0.0
+                    hx = H / dx
+                    hy = H / dy
+                    inv_hx = 1.0 / hx
+                    inv_hy = 1.0 / hy
+                    ilo = math.ceil(px - hx - 0.5)
+                    ihi = math.floor(px + hx - 0.5)
+                    cut = False
+                    inside = True
+                    if not periodic:
+                        cut = px - hx < 0.0 or px + hx > nx or py - hy < 0.0 or py + hy > ny
+                        inside = px >= 0.0 and px <= nx and py >= 0.0 and py <= ny
+                        ilo = max(ilo, 0)
+                        ihi = min(ihi, nx - 1)
+                    ci = min(int(px), nx - 1) if inside else -1
+                    cj = min(int(py), ny - 1) if inside else -1
+                    amount = amounts[p]
+                    # SNSB with H < half a cell: at most the containing cell's centre lies
+                    # in the support, so the whole amount goes there; exact, not a shortcut.
+                    if mode == MODE_SNSB and not cut and not do_s_out and hx < 0.5 and hy < 0.5:
+                        if do_deposit and ci >= row_lo and ci < row_hi:
+                            scratch[base + (ci - row_lo) * ny + cj] += amount / cell_area
+                        continue
+                    # Pass 1: the discrete kernel sum S (eq. VI-15) over the full grid.
+                    s_raw = 1.0
+                    if have_s:
+                        s_raw = s_in[p]
+                    elif mode == MODE_SNSB or do_s_out:
+                        total = 0.0
+                        for i in range(ilo, ihi + 1):
+                            du = (i + 0.5 - px) * inv_hx
+                            cu = du * du
+                            if cu >= 1.0:
+                                continue
+                            half = math.sqrt(1.0 - cu) * hy
+                            jlo = math.ceil(py - half - 0.5)
+                            jhi = math.floor(py + half - 0.5)
+                            if not periodic:
+                                jlo = max(jlo, 0)
+                                jhi = min(jhi, ny - 1)
+                            for j in range(jlo, jhi + 1):
+                                dv = (j + 0.5 - py) * inv_hy
+                                x = min(cu + dv * dv, 1.0) * scale
+                                k = int(x)
+                                total += table[k] + (x - k) * (table[k + 1] - table[k])
+                        s_raw = total * cell_area / (H * H)
+                    if do_s_out:
+                        s_out[p] = s_raw
+                    if not do_deposit:
+                        continue
+                    coef = amount / (H * H)
+                    if mode == MODE_SNSB:
+                        if s_raw < S_MIN and inside:
+                            if ci >= row_lo and ci < row_hi:
+                                scratch[base + (ci - row_lo) * ny + cj] += amount / cell_area
+                            continue
+                        if not cut:
+                            coef = amount / (s_raw * H * H)
+                    # Pass 2: deposit onto the rows this call holds.
+                    for i in range(ilo, ihi + 1):
+                        r = i
+                        if periodic:
+                            r = i % nx
+                        if r < row_lo or r >= row_hi:
+                            continue
+                        du = (i + 0.5 - px) * inv_hx
+                        cu = du * du
+                        if cu >= 1.0:
+                            continue
+                        half = math.sqrt(1.0 - cu) * hy
+                        jlo = math.ceil(py - half - 0.5)
+                        jhi = math.floor(py + half - 0.5)
+                        if not periodic:
+                            jlo = max(jlo, 0)
+                            jhi = min(jhi, ny - 1)
+                        row = base + (r - row_lo) * ny
+                        j = jlo
+                        while j <= jhi:
+                            # A run of columns that is contiguous after wrapping.
+                            jj0 = j % ny if periodic else j
+                            run = min(jhi - j + 1, ny - jj0)
+                            start = row + jj0
+                            offset = j + 0.5 - py
+                            for m in range(run):
+                                dv = (offset + m) * inv_hy
+                                x = min(cu + dv * dv, 1.0) * scale
+                                k = int(x)
+                                w = table[k] + (x - k) * (table[k + 1] - table[k])
+                                scratch[start + m] += coef * w
+                            j += run
+
+    return deposit
+
+
+def deposit_kernel_2d(kernel: str) -> Callable[..., None]:
+    """The compiled 2D binning function for ``kernel`` (built once, then cached)."""
+    if kernel not in _CACHE:
+        _CACHE[kernel] = _make(projected_kernel_table(kernel))
+    return _CACHE[kernel]
+
+
+def run_2d(
+    kernel: str,
+    pos: np.ndarray,
+    hsml: np.ndarray,
+    amounts: np.ndarray,
+    s_in: np.ndarray | None,
+    s_out: np.ndarray | None,
+    scratch: np.ndarray | None,
+    params: tuple,
+    rows: tuple[int, int],
+    mode: int,
+    threads: int,
+) -> None:
+    """Call the compiled kernel with placeholder arrays where an input is absent."""
+    empty = np.zeros(0)
+    deposit_kernel_2d(kernel)(
+        pos, hsml, amounts,
+        empty if s_in is None else s_in,
+        empty if s_out is None else s_out,
+        empty if scratch is None else scratch,
+        *params, rows[0], rows[1], mode,
+        s_in is not None, scratch is not None, s_out is not None, threads,
+    )  # fmt: skip

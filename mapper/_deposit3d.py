@@ -1,0 +1,232 @@
+"""Compiled 3D SPH binning (classical and S-normed).
+
+One compiled function per SPH kernel, made by :func:`deposit_kernel_3d` on first use,
+with the kernel's shape function and 3D normalisation as closure constants (inlined).
+Same conventions as :mod:`mapper._deposit2d`: cell units with centres at ``i + 0.5``,
+flat thread-private ``scratch`` of ``threads x rows x ny x nz`` for the rows
+``[row_lo, row_hi)`` of the full grid, values are amount per unit volume.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+
+import numba
+import numpy as np
+from numba import prange
+
+from mapper._deposit2d import CHUNK, MODE_SNSB, S_MIN
+from mapper.kernels import get_kernel
+
+__all__ = ["deposit_kernel_3d", "run_3d"]
+
+_CACHE: dict[str, Callable[..., None]] = {}
+
+# The shapes as module globals: a compiled function that captured a dispatcher in its
+# closure could not be cached on disk (the dispatcher pickles with a per-process id).
+_cubic_spline = get_kernel("cubic_spline").shapes[2]
+_quintic_spline = get_kernel("quintic_spline").shapes[2]
+_wendland_c2 = get_kernel("wendland_c2").shapes[2]
+_wendland_c4 = get_kernel("wendland_c4").shapes[2]
+_wendland_c6 = get_kernel("wendland_c6").shapes[2]
+_ORDER = ("cubic_spline", "quintic_spline", "wendland_c2", "wendland_c4", "wendland_c6")
+
+
+@numba.njit(cache=True, inline="always")
+def _shape(index: int, q: float) -> float:
+    # ``index`` is a compile-time constant in every caller, so this folds to one kernel.
+    if index == 0:
+        return _cubic_spline(q)
+    if index == 1:
+        return _quintic_spline(q)
+    if index == 2:
+        return _wendland_c2(q)
+    if index == 3:
+        return _wendland_c4(q)
+    return _wendland_c6(q)
+
+
+def _make(index: int, norm: float) -> Callable[..., None]:
+    @numba.njit(parallel=True, cache=True, nogil=True)
+    def deposit(
+        pos, hsml, amounts, s_in, s_out, scratch,
+        x0, y0, z0, dx, dy, dz, nx, ny, nz, periodic,
+        row_lo, row_hi, mode, have_s, do_deposit, do_s_out, threads,
+    ):  # fmt: skip
+        n = pos.shape[0]
+        rows = row_hi - row_lo
+        plane = ny * nz
+        cell_volume = dx * dy * dz
+        n_units = (n + CHUNK - 1) // CHUNK
+        for t in prange(threads):
+            base = t * rows * plane
+            for unit in range(t, n_units, threads):
+                for p in range(unit * CHUNK, min(n, (unit + 1) * CHUNK)):
+                    H = hsml[p]
+                    px = (pos[p, 0] - x0) / dx
+                    py = (pos[p, 1] - y0) / dy
+                    pz = (pos[p, 2] - z0) / dz
+                    if periodic:
+                        px = px - nx * math.floor(px / nx)
+                        py = py - ny * math.floor(py / ny)
+                        pz = pz - nz * math.floor(pz / nz)
+                        if px >= nx:
+                            px = 0.0
+                        if py >= ny:
+                            py = 0.0
+                        if pz >= nz:
+                            pz = 0.0
+                    hx = H / dx
+                    hy = H / dy
+                    hz = H / dz
+                    inv_hx = 1.0 / hx
+                    inv_hy = 1.0 / hy
+                    inv_hz = 1.0 / hz
+                    ilo = math.ceil(px - hx - 0.5)
+                    ihi = math.floor(px + hx - 0.5)
+                    cut = False
+                    inside = True
+                    if not periodic:
+                        cut = (
+                            px - hx < 0.0 or px + hx > nx or py - hy < 0.0 or py + hy > ny
+                            or pz - hz < 0.0 or pz + hz > nz
+                        )  # fmt: skip
+                        inside = (
+                            px >= 0.0 and px <= nx and py >= 0.0 and py <= ny
+                            and pz >= 0.0 and pz <= nz
+                        )  # fmt: skip
+                        ilo = max(ilo, 0)
+                        ihi = min(ihi, nx - 1)
+                    ci = min(int(px), nx - 1) if inside else -1
+                    cj = min(int(py), ny - 1) if inside else -1
+                    ck = min(int(pz), nz - 1) if inside else -1
+                    amount = amounts[p]
+                    if (
+                        mode == MODE_SNSB and not cut and not do_s_out
+                        and hx < 0.5 and hy < 0.5 and hz < 0.5
+                    ):  # fmt: skip
+                        # At most the containing cell's centre lies in the support.
+                        if do_deposit and ci >= row_lo and ci < row_hi:
+                            cell = base + (ci - row_lo) * plane + cj * nz + ck
+                            scratch[cell] += amount / cell_volume
+                        continue
+                    s_raw = 1.0
+                    if have_s:
+                        s_raw = s_in[p]
+                    elif mode == MODE_SNSB or do_s_out:
+                        total = 0.0
+                        for i in range(ilo, ihi + 1):
+                            du = (i + 0.5 - px) * inv_hx
+                            cu = du * du
+                            if cu >= 1.0:
+                                continue
+                            half_y = math.sqrt(1.0 - cu) * hy
+                            jlo = math.ceil(py - half_y - 0.5)
+                            jhi = math.floor(py + half_y - 0.5)
+                            if not periodic:
+                                jlo = max(jlo, 0)
+                                jhi = min(jhi, ny - 1)
+                            for j in range(jlo, jhi + 1):
+                                dv = (j + 0.5 - py) * inv_hy
+                                cv = cu + dv * dv
+                                if cv >= 1.0:
+                                    continue
+                                half_z = math.sqrt(1.0 - cv) * hz
+                                klo = math.ceil(pz - half_z - 0.5)
+                                khi = math.floor(pz + half_z - 0.5)
+                                if not periodic:
+                                    klo = max(klo, 0)
+                                    khi = min(khi, nz - 1)
+                                for k in range(klo, khi + 1):
+                                    dw = (k + 0.5 - pz) * inv_hz
+                                    total += _shape(index, math.sqrt(cv + dw * dw))
+                        s_raw = total * norm * cell_volume / (H * H * H)
+                    if do_s_out:
+                        s_out[p] = s_raw
+                    if not do_deposit:
+                        continue
+                    coef = norm * amount / (H * H * H)
+                    if mode == MODE_SNSB:
+                        if s_raw < S_MIN and inside:
+                            if ci >= row_lo and ci < row_hi:
+                                cell = base + (ci - row_lo) * plane + cj * nz + ck
+                                scratch[cell] += amount / cell_volume
+                            continue
+                        if not cut:
+                            coef = coef / s_raw
+                    for i in range(ilo, ihi + 1):
+                        r = i
+                        if periodic:
+                            r = i % nx
+                        if r < row_lo or r >= row_hi:
+                            continue
+                        du = (i + 0.5 - px) * inv_hx
+                        cu = du * du
+                        if cu >= 1.0:
+                            continue
+                        half_y = math.sqrt(1.0 - cu) * hy
+                        jlo = math.ceil(py - half_y - 0.5)
+                        jhi = math.floor(py + half_y - 0.5)
+                        if not periodic:
+                            jlo = max(jlo, 0)
+                            jhi = min(jhi, ny - 1)
+                        slab_row = base + (r - row_lo) * plane
+                        for j in range(jlo, jhi + 1):
+                            dv = (j + 0.5 - py) * inv_hy
+                            cv = cu + dv * dv
+                            if cv >= 1.0:
+                                continue
+                            jj = j % ny if periodic else j
+                            half_z = math.sqrt(1.0 - cv) * hz
+                            klo = math.ceil(pz - half_z - 0.5)
+                            khi = math.floor(pz + half_z - 0.5)
+                            if not periodic:
+                                klo = max(klo, 0)
+                                khi = min(khi, nz - 1)
+                            line = slab_row + jj * nz
+                            k = klo
+                            while k <= khi:
+                                kk0 = k % nz if periodic else k
+                                run = min(khi - k + 1, nz - kk0)
+                                start = line + kk0
+                                offset = k + 0.5 - pz
+                                for m in range(run):
+                                    dw = (offset + m) * inv_hz
+                                    w = _shape(index, math.sqrt(cv + dw * dw))
+                                    scratch[start + m] += coef * w
+                                k += run
+
+    return deposit
+
+
+def deposit_kernel_3d(kernel: str) -> Callable[..., None]:
+    """The compiled 3D binning function for ``kernel`` (built once, then cached)."""
+    if kernel not in _CACHE:
+        _CACHE[kernel] = _make(_ORDER.index(kernel), get_kernel(kernel).norm(3))
+    return _CACHE[kernel]
+
+
+def run_3d(
+    kernel: str,
+    pos: np.ndarray,
+    hsml: np.ndarray,
+    amounts: np.ndarray,
+    s_in: np.ndarray | None,
+    s_out: np.ndarray | None,
+    scratch: np.ndarray | None,
+    params: tuple,
+    rows: tuple[int, int],
+    mode: int,
+    threads: int,
+) -> None:
+    """Call the compiled kernel with placeholder arrays where an input is absent."""
+    empty = np.zeros(0)
+    deposit_kernel_3d(kernel)(
+        pos, hsml, amounts,
+        empty if s_in is None else s_in,
+        empty if s_out is None else s_out,
+        empty if scratch is None else scratch,
+        *params, rows[0], rows[1], mode,
+        s_in is not None, scratch is not None, s_out is not None, threads,
+    )  # fmt: skip

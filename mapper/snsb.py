@@ -1,0 +1,420 @@
+"""SPH-kernel binning in 3D and native 2D: classical, broadened and S-normed (SNSB).
+
+Methods (a registry of functions with one signature, see :data:`METHODS`):
+
+* ``"sph"``: classical SPH binning, kernel values at the cell centres (eq. VI-12);
+* ``"broadened"``: the same with every support radius enlarged by half a cell diagonal
+  (sqrt(3)/2 d in 3D, sqrt(2)/2 d in 2D), so every kernel reaches a cell centre;
+* ``"snsb"``: the S-normed SPH binning (eq. VI-15 to VI-22). ``S_j`` is the discrete
+  sum of ``dV W(r_k - r_j, H_j)`` over all cell centres ``k`` of the full grid; each
+  particle deposits ``A_j W / S_j``, so it adds exactly ``A_j`` to the grid. Particles
+  with ``S_j < 1e-4`` (those falling through the grid) go whole to the cell containing
+  them (eq. VI-21); particles whose support is cut by a face of a non-periodic grid
+  keep ``S_j := 1`` (plain kernel values), except that one whose centre lies in the box
+  and whose S is below 1e-4 also goes whole to its cell rather than vanish;
+* ``"ngp"``, ``"cic"``, ``"tsc"``: the window functions of :mod:`mapper.windows`;
+* ``"reference"``: a slow, obviously correct numpy SNSB for tests (small grids only).
+
+Slab deposition, for grids that do not fit in memory (streaming along grid axis 0):
+:func:`deposit` adds the rows ``[i0, i1)`` of the full-grid result into a caller's
+array of shape ``(i1 - i0, ny[, nz])``. The S values always refer to the full grid, so
+the sum over slabs equals the full result to rounding; pass the S values from
+:func:`compute_s_values` to avoid recomputing them for every slab.
+
+In 2D (``axis`` given) the grid spans the two remaining axes in increasing order, the
+kernels are the projected ones of :mod:`mapper.kernels2d`, results are per unit area,
+and particles count when their centre lies in ``[lo, hi)`` of the box along ``axis``
+(every particle when periodic).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numba
+import numpy as np
+
+from mapper import _deposit2d, _deposit3d, windows
+from mapper._checks import (
+    Geometry,
+    check_kernel,
+    check_out,
+    check_particles,
+    check_slab,
+    make_geometry,
+)
+from mapper._deposit2d import MODE_SNSB, MODE_SPH, S_MIN
+from mapper.kernels import kernel_values
+from mapper.kernels2d import projected_kernel_values
+
+__all__ = [
+    "METHODS",
+    "SCRATCH_BYTES",
+    "S_MIN",
+    "compute_s_values",
+    "cut_and_counted",
+    "deposit",
+]
+
+#: Bound on the thread-private scratch images of one call, in bytes; larger grids are
+#: deposited in bands of rows along axis 0, each band scanning the particles again.
+SCRATCH_BYTES: int = 256 * 2**20
+
+Method = Callable[
+    [np.ndarray, np.ndarray, np.ndarray, np.ndarray, Geometry, str, tuple[int, int],
+     np.ndarray | None],
+    None,
+]
+
+
+def _params_2d(geometry: Geometry) -> tuple:
+    use_los = geometry.los is not None
+    los_axis, los_lo, los_hi = geometry.los if use_los else (0, 0.0, 0.0)
+    return (
+        geometry.axes[0], geometry.axes[1], geometry.lower[0], geometry.lower[1],
+        geometry.cell[0], geometry.cell[1], geometry.shape[0], geometry.shape[1],
+        geometry.periodic, use_los, los_axis, los_lo, los_hi,
+    )  # fmt: skip
+
+
+def _params_3d(geometry: Geometry) -> tuple:
+    return (*geometry.lower, *geometry.cell, *geometry.shape, geometry.periodic)
+
+
+def _bands(geometry: Geometry, slab: tuple[int, int], threads: int) -> list[tuple[int, int]]:
+    plane = int(np.prod(geometry.shape[1:]))
+    rows = max(1, SCRATCH_BYTES // (8 * threads * plane))
+    return [(r, min(r + rows, slab[1])) for r in range(slab[0], slab[1], rows)]
+
+
+def _accumulate(
+    run: Callable[[np.ndarray, tuple[int, int]], None],
+    out: np.ndarray,
+    geometry: Geometry,
+    slab: tuple[int, int],
+    threads: int,
+) -> None:
+    """Run a compiled deposit band by band into thread-private scratch, then reduce."""
+    plane_shape = geometry.shape[1:]
+    for band in _bands(geometry, slab, threads):
+        rows = band[1] - band[0]
+        scratch = np.zeros(threads * rows * int(np.prod(plane_shape)))
+        run(scratch, band)
+        images = scratch.reshape(threads, rows, *plane_shape)
+        target = out[band[0] - slab[0] : band[1] - slab[0]]
+        for image in images:
+            target += image
+
+
+def _raw_s_values(
+    pos: np.ndarray, hsml: np.ndarray, geometry: Geometry, kernel: str
+) -> np.ndarray:
+    s_out = np.zeros(pos.shape[0])
+    threads = numba.get_num_threads()
+    ones = np.ones(pos.shape[0])
+    full = (0, geometry.shape[0])
+    if geometry.ndim == 2:
+        _deposit2d.run_2d(kernel, pos, hsml, ones, None, s_out, None, _params_2d(geometry),
+                          full, MODE_SNSB, threads)
+    else:
+        _deposit3d.run_3d(kernel, pos, hsml, ones, None, s_out, None, _params_3d(geometry),
+                          full, MODE_SNSB, threads)
+    return s_out
+
+
+def _kernel_method(mode: int, broaden: bool) -> Method:
+    def method(
+        pos: np.ndarray,
+        hsml: np.ndarray,
+        amounts: np.ndarray,
+        out: np.ndarray,
+        geometry: Geometry,
+        kernel: str,
+        slab: tuple[int, int],
+        s_values: np.ndarray | None,
+    ) -> None:
+        if broaden:
+            hsml = hsml + geometry.half_diagonal
+        threads = numba.get_num_threads()
+        if mode == MODE_SNSB and s_values is None and len(_bands(geometry, slab, threads)) > 1:
+            s_values = _raw_s_values(pos, hsml, geometry, kernel)
+        s_in = s_values if mode == MODE_SNSB else None
+        if geometry.ndim == 2:
+            params, runner = _params_2d(geometry), _deposit2d.run_2d
+        else:
+            params, runner = _params_3d(geometry), _deposit3d.run_3d
+
+        def run(scratch: np.ndarray, band: tuple[int, int]) -> None:
+            runner(kernel, pos, hsml, amounts, s_in, None, scratch, params, band, mode, threads)
+
+        _accumulate(run, out, geometry, slab, threads)
+
+    return method
+
+
+def _window_method(name: str) -> Method:
+    order = windows.WINDOW_ORDERS[name]
+
+    def method(
+        pos: np.ndarray,
+        hsml: np.ndarray,
+        amounts: np.ndarray,
+        out: np.ndarray,
+        geometry: Geometry,
+        kernel: str,
+        slab: tuple[int, int],
+        s_values: np.ndarray | None,
+    ) -> None:
+        threads = numba.get_num_threads()
+
+        def run(scratch: np.ndarray, band: tuple[int, int]) -> None:
+            if geometry.ndim == 2:
+                windows.deposit_window_2d(pos, amounts, scratch, order, *_params_2d(geometry),
+                                          band[0], band[1], threads)
+            else:
+                windows.deposit_window_3d(pos, amounts, scratch, order, *_params_3d(geometry),
+                                          band[0], band[1], threads)
+
+        _accumulate(run, out, geometry, slab, threads)
+
+    return method
+
+
+def _kernel_on_grid(
+    cell_units: np.ndarray, h_cells: np.ndarray, geometry: Geometry, kernel: str, hsml: float
+) -> np.ndarray:
+    """W at every cell centre of the full grid, summed over periodic images (reference)."""
+    total = np.zeros(geometry.shape)
+    shifts = [[0]] * geometry.ndim
+    if geometry.periodic:
+        shifts = [
+            list(range(-int(np.ceil(h / n)) - 1, int(np.ceil(h / n)) + 2))
+            for h, n in zip(h_cells, geometry.shape, strict=True)
+        ]
+    grids = np.meshgrid(*[np.arange(n) + 0.5 for n in geometry.shape], indexing="ij")
+    for image in np.array(np.meshgrid(*shifts, indexing="ij")).reshape(geometry.ndim, -1).T:
+        q2 = sum(
+            ((g - (c + s * n)) / h) ** 2
+            for g, c, s, n, h in zip(grids, cell_units, image, geometry.shape, h_cells,
+                                     strict=True)
+        )
+        q = np.sqrt(q2)
+        if geometry.ndim == 3:
+            total += kernel_values(kernel, q, 3) / hsml**3
+        else:
+            total += projected_kernel_values(kernel, q) / hsml**2
+    return total
+
+
+def reference(
+    pos: np.ndarray,
+    hsml: np.ndarray,
+    amounts: np.ndarray,
+    out: np.ndarray,
+    geometry: Geometry,
+    kernel: str,
+    slab: tuple[int, int],
+    s_values: np.ndarray | None,
+    *,
+    normalised: bool = True,
+) -> None:
+    """Slow, obviously correct SNSB (or classical SPH with ``normalised=False``).
+
+    Evaluates every kernel on the whole grid with numpy, one particle at a time; meant
+    for tests on small grids. Same signature and conventions as the other methods.
+    """
+    full = np.zeros(geometry.shape)
+    lower = np.array(geometry.lower)
+    cell = np.array(geometry.cell)
+    shape = np.array(geometry.shape)
+    dv = geometry.cell_volume
+    for p in range(pos.shape[0]):
+        if geometry.los is not None and not geometry.periodic:
+            axis, lo, hi = geometry.los
+            if not lo <= pos[p, axis] < hi:
+                continue
+        u = (pos[p, list(geometry.axes)] - lower) / cell
+        if geometry.periodic:
+            u = np.mod(u, shape)
+            u[u >= shape] = 0.0
+        h = hsml[p] / cell
+        weights = _kernel_on_grid(u, h, geometry, kernel, hsml[p])
+        s = weights.sum() * dv
+        cut = not geometry.periodic and bool(np.any(u - h < 0) or np.any(u + h > shape))
+        inside = bool(np.all(u >= 0) and np.all(u <= shape))
+        if normalised and s < S_MIN and inside:
+            index = tuple(np.minimum(u.astype(int), shape - 1))
+            full[index] += amounts[p] / dv
+        elif normalised and not cut:
+            full += amounts[p] * weights / s
+        else:
+            full += amounts[p] * weights
+    out += full[slab[0] : slab[1]]
+
+
+#: The binning methods by name; each adds its result for ``slab`` into ``out``.
+METHODS: dict[str, Method] = {
+    "sph": _kernel_method(MODE_SPH, broaden=False),
+    "broadened": _kernel_method(MODE_SPH, broaden=True),
+    "snsb": _kernel_method(MODE_SNSB, broaden=False),
+    "ngp": _window_method("ngp"),
+    "cic": _window_method("cic"),
+    "tsc": _window_method("tsc"),
+    "reference": reference,
+}
+
+
+def check_method(method: object) -> str:
+    """Return ``method`` after checking that it is a registered binning method."""
+    if not isinstance(method, str) or method not in METHODS:
+        raise ValueError(f"unknown method {method!r}; expected one of {', '.join(METHODS)}")
+    return method
+
+
+def deposit(
+    positions: np.ndarray,
+    smoothing_lengths: np.ndarray,
+    amounts: np.ndarray,
+    out: np.ndarray,
+    *,
+    box: object,
+    shape: int | tuple[int, ...],
+    method: str = "snsb",
+    kernel: str = "cubic_spline",
+    periodic: bool = False,
+    axis: int | None = None,
+    slab: tuple[int, int] | None = None,
+    s_values: np.ndarray | None = None,
+) -> np.ndarray:
+    """Add the binned particles' contribution to rows ``slab`` of a grid into ``out``.
+
+    The low-level entry point behind :func:`mapper.grid` and :func:`mapper.project`,
+    for streaming drivers that hold only a slab of the grid (along grid axis 0) or add
+    particle chunk after chunk: depositing every slab ``(i0, i1)`` of a partition of
+    ``range(n0)`` gives the full-grid result to rounding (<= 1e-12 relative).
+
+    Parameters
+    ----------
+    positions : array_like, shape (N, 3)
+        Particle positions (length units); float32 or float64.
+    smoothing_lengths : array_like, shape (N,)
+        Kernel support radii H (length units), > 0.
+    amounts : array_like, shape (N,)
+        Extensive per-particle amounts (mass, or ``m_j / rho_j * A_j``).
+    out : numpy.ndarray of float64, shape (i1 - i0, ny, nz) or (i1 - i0, ny)
+        Receives (is added to) amount per unit volume (3D) or area (2D) of the rows
+        ``[i0, i1)`` of the full grid, indexed ``[i - i0, j, k]``.
+    box : ((x0, x1), (y0, y1), (z0, z1))
+        The box (length units); cell centres at ``x0 + (i + 0.5) dx``.
+    shape : int or tuple of int
+        Cells per axis of the full grid: 3 ints in 3D, 2 ints (the remaining axes in
+        increasing order) in 2D; an int means the same along every axis.
+    method : str
+        One of :data:`METHODS`.
+    kernel : str
+        SPH kernel name (ignored by the window methods).
+    periodic : bool
+        Wrap kernels (and positions) across the box.
+    axis : int or None
+        ``None`` for a 3D grid; 0, 1 or 2 for the native 2D projection along that axis.
+    slab : (int, int) or None
+        Rows ``[i0, i1)`` along grid axis 0 that ``out`` holds; ``None`` for all.
+    s_values : numpy.ndarray, shape (N,), optional
+        Raw S values of these particles on the full grid from :func:`compute_s_values`
+        (same box, shape, kernel, periodic, axis); computed here when omitted. Used by
+        ``"snsb"`` only.
+
+    Returns
+    -------
+    numpy.ndarray
+        ``out``.
+
+    Raises
+    ------
+    ValueError
+        On bad input, naming the argument. An empty particle set is allowed here (it
+        adds nothing).
+    """
+    method = check_method(method)
+    kernel = check_kernel(kernel)
+    geometry = make_geometry(box, shape, periodic=periodic, axis=axis)
+    rows = check_slab(slab, geometry)
+    out = check_out(out, geometry, rows)
+    pos, hsml, arrays = check_particles(
+        positions, smoothing_lengths, {"amounts": amounts}, allow_empty=True
+    )
+    if pos.shape[0] == 0:
+        return out
+    if s_values is not None:
+        s_values = np.ascontiguousarray(s_values, dtype=np.float64)
+        if s_values.shape != hsml.shape or not np.all(np.isfinite(s_values)):
+            raise ValueError(f"s_values must be finite with shape {hsml.shape}")
+    METHODS[method](pos, hsml, arrays["amounts"], out, geometry, kernel, rows, s_values)
+    return out
+
+
+def compute_s_values(
+    positions: np.ndarray,
+    smoothing_lengths: np.ndarray,
+    *,
+    box: object,
+    shape: int | tuple[int, ...],
+    kernel: str = "cubic_spline",
+    periodic: bool = False,
+    axis: int | None = None,
+    broadened: bool = False,
+) -> np.ndarray:
+    """Raw S values (eq. VI-15) of the particles on the full grid.
+
+    Parameters
+    ----------
+    positions, smoothing_lengths, box, shape, kernel, periodic, axis
+        As for :func:`deposit`.
+    broadened : bool
+        S of the broadened kernels instead (a diagnostic of ``method="broadened"``).
+
+    Returns
+    -------
+    numpy.ndarray, shape (N,)
+        ``S_j = sum_k dV W(r_k - r_j, H_j)`` over the grid's cell centres
+        (dimensionless; 1 for a perfectly resolved kernel). For particles cut by the
+        grid's faces only the cells inside count; particles that do not count in a
+        projection (centre outside the box along ``axis``) get 0.
+    """
+    kernel = check_kernel(kernel)
+    geometry = make_geometry(box, shape, periodic=periodic, axis=axis)
+    pos, hsml, _ = check_particles(positions, smoothing_lengths, {}, allow_empty=True)
+    if broadened:
+        hsml = hsml + geometry.half_diagonal
+    if pos.shape[0] == 0:
+        return np.zeros(0)
+    return _raw_s_values(pos, hsml, geometry, kernel)
+
+
+def cut_and_counted(
+    positions: np.ndarray, smoothing_lengths: np.ndarray, geometry: Geometry
+) -> tuple[np.ndarray, np.ndarray]:
+    """Which particles have their support cut by a grid face, and which count at all.
+
+    Returns
+    -------
+    cut : numpy.ndarray of bool, shape (N,)
+        Support reaches outside a non-periodic grid (S := 1 for these).
+    counted : numpy.ndarray of bool, shape (N,)
+        The particle takes part (in a projection: its centre lies in the box's extent
+        along the line of sight).
+    """
+    n = positions.shape[0]
+    counted = np.ones(n, dtype=bool)
+    if geometry.periodic:
+        return np.zeros(n, dtype=bool), counted
+    if geometry.los is not None:
+        axis, lo, hi = geometry.los
+        counted = (positions[:, axis] >= lo) & (positions[:, axis] < hi)
+    cut = np.zeros(n, dtype=bool)
+    for grid_axis, column in enumerate(geometry.axes):
+        lo = geometry.lower[grid_axis]
+        hi = lo + geometry.cell[grid_axis] * geometry.shape[grid_axis]
+        x = positions[:, column]
+        cut |= (x - smoothing_lengths < lo) | (x + smoothing_lengths > hi)
+    return cut, counted
