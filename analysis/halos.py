@@ -19,8 +19,29 @@ import numpy as np
 
 from analysis import _fof
 from analysis._fof_core import link_in_core, rank_groups
+from analysis._halo_select import (
+    HaloRegion,
+    RowFilter,
+    group_particles,
+    halo_region,
+    potential_minimum_centre,
+    select_halo,
+    shrinking_sphere_centre,
+    spherical_overdensity,
+)
 
-__all__ = ["FoFCatalogue", "fof"]
+__all__ = [
+    "FoFCatalogue",
+    "HaloRegion",
+    "RowFilter",
+    "fof",
+    "group_particles",
+    "halo_region",
+    "potential_minimum_centre",
+    "select_halo",
+    "shrinking_sphere_centre",
+    "spherical_overdensity",
+]
 
 # Working memory of the in-memory finder per particle: float64 positions, parent, roots,
 # cell index and order (int64), cell offsets (~2 per particle) and the group numbers.
@@ -187,11 +208,14 @@ def _snapshot_inputs(snapshot: Any, species: str) -> tuple[Any, Any, float | Non
         masses = view["Masses"]
     except KeyError:
         masses = None
-    box = getattr(snapshot, "box_size", None)
-    if box is not None and hasattr(box, "value"):
-        box = float(np.asarray(box.value))
-    periodic = bool(getattr(snapshot, "periodic", box is not None))
-    return positions, masses, (float(box) if box else None), periodic
+    box = snapshot.box_size
+    if box is not None:
+        box = np.broadcast_to(np.asarray(box, dtype=np.float64), (3,))
+        if not np.allclose(box, box[0]):
+            raise ValueError(f"snapshot {snapshot.path}: FoF needs a cubic box, got {box}")
+        box = float(box[0]) if box[0] > 0 else None
+    periodic = bool(snapshot.periodic) and box is not None
+    return positions, masses, box, periodic
 
 
 def _memory_budget(manager: Any) -> int | None:
@@ -266,6 +290,7 @@ def fof(
             snapshot_or_positions, species
         )
         masses = snap_masses if masses is None else masses
+        manager = manager if manager is not None else snapshot_or_positions.manager
         box_size = snap_box if box_size is None else box_size
         periodic = snap_periodic and periodic
     else:
