@@ -296,11 +296,12 @@ class MemoryManager:
         with self._lock:
             while True:
                 st = b.state
+                if self.closed:
+                    raise OOCError("the memory manager is closed")
                 if st == RESIDENT:
                     return self._pin_resident(b, const)
-                if st == FREED or self.closed:
-                    raise OOCError("the block was freed" if st == FREED
-                                   else "the memory manager is closed")
+                if st == FREED:
+                    raise OOCError("the block was freed")
                 if st != ABSENT:  # LOADING or WRITING: wait for the I/O to finish
                     if st == LOADING and b.preemptive and not counted:
                         c.preemptive_waits += 1
@@ -619,8 +620,8 @@ class ManagedPtr:
                 _origin = ZEROS
             else:
                 try:
-                    np.array(fill).astype(dtype, casting="same_kind")
-                except (TypeError, ValueError) as error:
+                    np.array(fill, dtype=dtype)
+                except (TypeError, ValueError, OverflowError) as error:
                     raise TypeError(f"fill={fill!r} does not fit dtype {dtype}") from error
                 _origin = FillOrigin(fill)
         self._m = m
@@ -666,8 +667,10 @@ class ManagedPtr:
 
     def __repr__(self) -> str:
         b = self._b
-        state = ("absent", "resident", "loading", "writing", "freed")[b.state] if b else "?"
-        return f"ManagedPtr(shape={self.shape}, dtype={self.dtype}, {state})"
+        if b is None:
+            return "ManagedPtr(<not made>)"
+        state = ("absent", "resident", "loading", "writing", "freed")[b.state]
+        return f"ManagedPtr(shape={b.shape}, dtype={b.dtype}, {state})"
 
 
 class AdhereTo:

@@ -254,6 +254,7 @@ def _work(q: queue.SimpleQueue) -> None:
         if job is None:
             return
         job()
+        del job  # do not keep the job's manager alive while waiting for the next one
 
 
 def _stop(q: queue.SimpleQueue, workers: list[threading.Thread]) -> None:

@@ -1,0 +1,276 @@
+"""Pinning, const access, budgets, overcommit, ingredients, counters and traces."""
+
+from __future__ import annotations
+
+import threading
+import time
+
+import numpy as np
+import pytest
+
+import ooc
+
+KIB = 1024
+
+
+def test_pin_write_and_read_back_through_swap(make_manager):
+    m = make_manager(16 * KIB, preemptive_fraction=0)
+    ptrs = [ooc.ManagedPtr((64, 8), np.float64, manager=m) for _ in range(10)]  # 40 KiB
+    for i, p in enumerate(ptrs):
+        assert (p.shape, p.dtype, p.nbytes) == ((64, 8), np.float64, 4 * KIB)
+        with ooc.adhere_to(p) as a:
+            assert (a == 0).all()  # zeros by default
+            a[...] = np.arange(512).reshape(64, 8) + i
+    s = m.stats()
+    assert s["swap_outs"] >= 6 and s["peak_resident_bytes"] <= m.limit
+    for i, p in enumerate(ptrs):
+        with ooc.adhere_to(p, const=True) as a:
+            np.testing.assert_array_equal(a, np.arange(512).reshape(64, 8) + i)
+
+
+def test_fill_value_and_bad_arguments(make_manager):
+    m = make_manager()
+    p = ooc.ManagedPtr(5, np.int32, fill=7, manager=m)
+    with ooc.adhere_to(p, const=True) as a:
+        assert a.tolist() == [7] * 5
+    with pytest.raises(TypeError, match="fill"):
+        ooc.ManagedPtr(5, np.int32, fill="x", manager=m)
+    with pytest.raises(TypeError, match="objects"):
+        ooc.ManagedPtr(5, object, manager=m)
+    with pytest.raises(ValueError, match="negative"):
+        ooc.ManagedPtr((3, -1), manager=m)
+    with pytest.raises(ValueError, match="limit"):
+        ooc.MemoryManager(0)
+    with pytest.raises(ValueError, match="overcommit"):
+        ooc.MemoryManager("1MiB", overcommit="maybe")
+
+
+def test_const_view_is_read_only(make_manager):
+    m = make_manager()
+    p = ooc.ManagedPtr(8, np.float32, manager=m)
+    with ooc.adhere_to(p, const=True) as a:
+        assert not a.flags.writeable
+        with pytest.raises(ValueError, match="read-only"):
+            a[0] = 1
+    with ooc.adhere_to(p) as a:
+        assert a.flags.writeable
+        a[0] = 1
+
+
+def test_const_reread_of_swapped_block_writes_nothing_on_eviction(make_manager):
+    m = make_manager(8 * KIB, preemptive_fraction=0)
+    data = ooc.ManagedPtr(4 * KIB, np.uint8, manager=m)
+    dummy = [ooc.ManagedPtr(4 * KIB, np.uint8, manager=m) for _ in range(2)]
+    with ooc.adhere_to(data) as a:
+        a[:] = 42
+    for d in dummy:  # push data out to swap
+        with ooc.adhere_to(d) as a:
+            a[:] = 1
+    assert not data.resident
+    for rounds in range(3):
+        if rounds == 1:  # from now on every block has an unchanged swap copy
+            written = m.stats()["bytes_written"]
+            dropped = m.stats()["dropped_clean"]
+        with ooc.adhere_to(data, const=True) as a:
+            assert (a == 42).all()
+        for d in dummy:  # evict data again
+            with ooc.adhere_to(d, const=True):
+                pass
+        assert not data.resident
+    s = m.stats()
+    assert s["bytes_written"] == written  # nothing written: the swap copies were reused
+    assert s["dropped_clean"] - dropped == 6
+    # A writable pin makes the next eviction write the block again.
+    before = m.stats()["bytes_written"]
+    with ooc.adhere_to(data) as a:
+        a[0] = 0
+    for d in dummy:
+        with ooc.adhere_to(d, const=True):
+            pass
+    time.sleep(0.05)
+    assert m.stats()["bytes_written"] - before == 4 * KIB
+
+
+def test_load_false_delays_the_swap_in(make_manager):
+    m = make_manager(8 * KIB, preemptive_fraction=0)
+    p, q, r = (ooc.ManagedPtr(4 * KIB, np.uint8, manager=m) for _ in range(3))
+    for x in (p, q, r):
+        with ooc.adhere_to(x) as a:
+            a[:] = 3
+    assert not p.resident
+    with ooc.adhere_to(p, load=False) as handle:
+        assert not p.resident
+        a = handle.get()
+        assert p.resident and (a == 3).all()
+        assert handle.get() is a
+
+
+def test_out_of_memory_budget_message(make_manager):
+    m = make_manager(8 * KIB)
+    p, q, r = (ooc.ManagedPtr(4 * KIB, np.uint8, manager=m) for _ in range(3))
+    with ooc.adhere_to(p), ooc.adhere_to(q), pytest.raises(ooc.OutOfMemoryBudget) as info, \
+            ooc.adhere_to(r):
+        pass
+    err = info.value
+    assert (err.needed, err.pinned, err.limit) == (4 * KIB, 8 * KIB, 8 * KIB)
+    assert "4.0 KiB" in str(err) and "8.0 KiB" in str(err) and "budget" in str(err)
+    assert isinstance(err, MemoryError)
+    with pytest.raises(ooc.OutOfMemoryBudget, match="shape"):
+        ooc.ManagedPtr(9 * KIB, np.uint8, manager=m)
+    with pytest.raises(ooc.OutOfMemoryBudget, match="ingredients"), ooc.ingredients(p, q, r):
+        pass
+    with ooc.adhere_to(r):  # everything was unpinned after the errors
+        pass
+
+
+def test_overcommit_block_waits_for_another_thread(make_manager):
+    m = make_manager(8 * KIB, overcommit="block")
+    p, q, r = (ooc.ManagedPtr(4 * KIB, np.uint8, manager=m) for _ in range(3))
+    got = threading.Event()
+
+    def third():
+        with ooc.adhere_to(r) as a:
+            a[:] = 9
+            got.set()
+
+    with ooc.adhere_to(p), ooc.adhere_to(q):
+        t = threading.Thread(target=third)
+        t.start()
+        assert not got.wait(0.3)  # blocked while p and q are pinned
+    assert got.wait(10)
+    t.join(10)
+    assert not t.is_alive()
+
+
+def test_ingredients_four_threads_two_blocks_each_three_fit(make_manager):
+    m = make_manager(12 * KIB, overcommit="block")
+    ptrs = [ooc.ManagedPtr(512, np.int64, manager=m) for _ in range(8)]  # 4 KiB each
+    errors: list[BaseException] = []
+
+    def work(k):
+        try:
+            mine = (ptrs[2 * k], ptrs[2 * k + 1])
+            for step in range(20):
+                with ooc.ingredients(*mine) as (a, b):
+                    a += 1
+                    b += 2
+                    if step % 5 == 0:
+                        time.sleep(0.001)
+        except BaseException as exc:
+            errors.append(exc)
+
+    threads = [threading.Thread(target=work, args=(k,)) for k in range(4)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(60)
+    assert not any(t.is_alive() for t in threads), "ingredients deadlocked"
+    assert not errors
+    for i, p in enumerate(ptrs):
+        with ooc.adhere_to(p, const=True) as a:
+            assert (a == (20 if i % 2 == 0 else 40)).all()
+    assert m.stats()["peak_resident_bytes"] <= m.limit
+
+
+def test_ingredients_with_duplicates_and_const(make_manager):
+    m = make_manager(8 * KIB)
+    p = ooc.ManagedPtr(4, manager=m, fill=2.0)
+    with ooc.ingredients(p, p, const=True) as (a, b):
+        assert a is b and not a.flags.writeable
+    with pytest.raises(ValueError, match="at least one"):
+        ooc.ingredients()
+
+
+def test_free_and_collection_release_memory(make_manager):
+    m = make_manager(8 * KIB)
+    p = ooc.ManagedPtr(4 * KIB, np.uint8, manager=m)
+    with ooc.adhere_to(p), pytest.raises(ooc.OOCError, match="pinned"):
+        p.free()
+    p.free()
+    p.free()  # twice is harmless
+    with pytest.raises(ooc.OOCError, match="freed"), ooc.adhere_to(p):
+        pass
+    q = ooc.ManagedPtr(4 * KIB, np.uint8, manager=m)
+    with ooc.adhere_to(q):
+        pass
+    assert m.stats()["resident_bytes"] == 4 * KIB
+    del q
+    s = m.stats()
+    assert s["resident_bytes"] == 0 and s["blocks"] == 0
+
+
+def test_closed_manager_refuses(make_manager):
+    m = make_manager()
+    p = ooc.ManagedPtr(4, manager=m)
+    m.close()
+    with pytest.raises(ooc.OOCError, match="closed"), ooc.adhere_to(p):
+        pass
+    with pytest.raises(ooc.OOCError, match="closed"):
+        ooc.ManagedPtr(4, manager=m)
+
+
+def test_stats_and_trace(make_manager):
+    m = make_manager(8 * KIB)
+    ptrs = [ooc.ManagedPtr(2 * KIB, np.uint8, manager=m) for _ in range(8)]
+    for _ in range(2):
+        for p in ptrs:
+            with ooc.adhere_to(p) as a:
+                a += 1
+    s = m.stats()
+    for key in ("resident_bytes", "swapped_bytes", "pending_bytes", "preemptive_bytes",
+                "swap_ins", "swap_outs", "preemptive_hits", "decays", "bytes_read",
+                "bytes_written", "misses", "hit_ratio", "limit"):
+        assert key in s
+    assert s["bytes_written"] == 2 * KIB * s["swap_outs"]
+    assert s["bytes_read"] == 2 * KIB * s["swap_ins"]
+    tr = m.trace()
+    n = len(tr["time"])
+    assert n >= 2 and np.all(np.diff(tr["time"]) >= 0)
+    for key in ("resident_bytes", "swapped_bytes", "pending_bytes", "preemptive_bytes"):
+        assert tr[key].shape == (n,)
+    assert tr["resident_bytes"].max() <= m.limit
+    assert tr["swap_outs"][-1] == s["swap_outs"]
+    m.reset_counters()
+    assert m.stats()["swap_outs"] == 0
+
+
+def test_injected_executor_and_clock(make_manager):
+    from concurrent.futures import ThreadPoolExecutor
+
+    ticks = iter(range(10**6))
+    with ThreadPoolExecutor(1) as pool:
+        m = make_manager(8 * KIB, executor=pool, clock=lambda: float(next(ticks)))
+        ptrs = [ooc.ManagedPtr(4 * KIB, np.uint8, manager=m) for _ in range(4)]
+        for i, p in enumerate(ptrs):
+            with ooc.adhere_to(p) as a:
+                a[:] = i
+        for i, p in enumerate(ptrs):
+            with ooc.adhere_to(p, const=True) as a:
+                assert (a == i).all()
+        tr = m.trace()
+        assert np.all(tr["time"] == np.round(tr["time"]))  # our integer clock
+        m.close()
+
+
+def test_write_error_is_reported_and_data_kept(make_manager):
+    m = make_manager(8 * KIB, preemptive_fraction=0)
+    ptrs = [ooc.ManagedPtr(4 * KIB, np.uint8, manager=m) for _ in range(2)]
+    for i, p in enumerate(ptrs):
+        with ooc.adhere_to(p) as a:
+            a[:] = i + 1
+    m._get_swap()
+
+    def broken(extents, data):
+        raise OSError(5, "simulated I/O error")
+
+    m.swap.write = broken
+    extra = ooc.ManagedPtr(4 * KIB, np.uint8, manager=m)
+    with pytest.raises(OSError, match="simulated"):
+        for _ in range(50):
+            with ooc.adhere_to(extra):
+                pass
+            time.sleep(0.01)
+    del m.swap.write
+    for i, p in enumerate(ptrs):
+        with ooc.adhere_to(p, const=True) as a:
+            assert (a == i + 1).all()

@@ -1,0 +1,178 @@
+"""The cyclic ring, the preemptive budget and its decay, and prefetching on scans."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import ooc
+from ooc._block import RESIDENT, Block
+from ooc.prefetch import CyclicStrategy, IOPool, PreemptiveBudget
+
+KIB = 1024
+
+
+def _blocks(n):
+    return [Block((1,), np.dtype(np.uint8), None, okey=i) for i in range(n)]
+
+
+def _order(ring):
+    return [b.okey for b in ring]
+
+
+def _check_ring(ring):
+    blocks = list(ring)
+    segs = [b.seg for b in blocks]
+    # The resident segment is one run at the start, ending at the active block.
+    assert segs == sorted(segs, reverse=True)
+    if any(segs):
+        assert ring.active is blocks[sum(segs) - 1]
+    for b in blocks:
+        assert b.next.prev is b and b.prev.next is b
+
+
+def test_ring_sequential_access_only_moves_active():
+    ring = CyclicStrategy()
+    bs = _blocks(6)
+    for b in bs:
+        ring.add_absent(b)
+    for b in bs[:4]:
+        assert ring.active.next is b
+        ring.access(b)
+        _check_ring(ring)
+    assert _order(ring) == [0, 1, 2, 3, 4, 5]
+    assert [b.okey for b in ring.cold()] == [0, 1, 2, 3]
+    assert [b.okey for b in ring.ahead(10)] == [4, 5]
+    # Swap-out from the counteractive (cold) end: the block goes to the far end.
+    ring.leave_segment(bs[0])
+    _check_ring(ring)
+    assert _order(ring) == [1, 2, 3, 4, 5, 0]
+    assert [b.okey for b in ring.ahead(10)] == [4, 5, 0]
+
+
+def test_ring_jump_rotates_the_ahead_region_and_keeps_its_order():
+    ring = CyclicStrategy()
+    bs = _blocks(8)
+    for b in bs:
+        ring.add_absent(b)
+    ring.access(bs[0])
+    ring.access(bs[5])  # a jump: 5 and what followed it come next, then 1..4
+    _check_ring(ring)
+    assert _order(ring) == [0, 5, 6, 7, 1, 2, 3, 4]
+    assert [b.okey for b in ring.ahead(3)] == [6, 7, 1]
+    ring.access(bs[0])  # re-use of a resident block moves it to the hot end
+    _check_ring(ring)
+    assert _order(ring) == [5, 0, 6, 7, 1, 2, 3, 4]
+    ring.remove(bs[0])
+    _check_ring(ring)
+    assert ring.active is bs[5] and ring.size == 7
+    ring.leave_segment(bs[5])
+    assert ring.active is ring._s  # no resident block left
+    ring.access(bs[3])
+    _check_ring(ring)
+    assert ring.active is bs[3] and ring.active.next is bs[4]
+
+
+def test_preemptive_budget_decay_rule():
+    pre = PreemptiveBudget(1000, 0.1)
+    assert pre.limit == 100
+    assert pre.room(0, 500)  # one block may always be ahead
+    assert pre.room(50, 50) and not pre.room(60, 50)
+    # After a miss with no preemptive hits nothing decays (random access keeps its budget).
+    assert pre.on_miss(1000, 0, 100, 10, in_order=False) == 0
+    # One hit is not significant: P = 0.1 > 0.01.
+    pre.on_hit()
+    assert pre.on_miss(1000, 0, 100, 10, in_order=False) == 0
+    # Two hits: P^2 = 0.01 is not below 1 %, three are.
+    for _ in range(3):
+        pre.on_hit()
+    assert pre.on_miss(1000, 0, 100, 10, in_order=False) == 20  # full budget: room for two
+    for _ in range(3):
+        pre.on_hit()
+    assert pre.on_miss(1000, 0, 40, 10, in_order=False) == 120  # twice the free budget
+    # Misses that follow the ring count as evidence too (budget blocked by stale blocks).
+    assert pre.on_miss(1000, 0, 100, 10, in_order=True) == 0
+    assert pre.on_miss(1000, 0, 100, 10, in_order=True) == 0
+    assert pre.on_miss(1000, 0, 100, 10, in_order=True) == 20
+    # More swapped data makes a random hit less likely: decay comes sooner.
+    pre.on_hit()
+    pre.on_hit()
+    assert pre.on_miss(1000, 9000, 100, 10, in_order=False) > 0
+    with pytest.raises(ValueError, match="preemptive_fraction"):
+        PreemptiveBudget(1000, 1.5)
+
+
+def test_io_pool_runs_jobs_in_other_threads():
+    import threading
+
+    pool = IOPool(2)
+    seen = []
+    done = threading.Event()
+    main = threading.get_ident()
+
+    def job():
+        seen.append(threading.get_ident())
+        if len(seen) == 10:
+            done.set()
+
+    for _ in range(10):
+        pool.submit(job)
+    assert done.wait(10)
+    assert main not in seen
+    pool.shutdown()
+    with pytest.raises(ValueError, match="io_threads"):
+        IOPool(0)
+
+
+def _scan(a, start=0, stop=None):
+    for i in range(start, a.n_blocks if stop is None else stop):
+        with ooc.adhere_to(a.block(i), const=True) as blk:
+            float(blk[0])
+
+
+def test_sequential_scan_hits_and_decay_after_switch(make_manager):
+    m = make_manager("1MiB")  # preemptive budget ~100 KiB = 6 blocks of 16 KiB
+    rng = np.random.default_rng(0)
+    a = ooc.ManagedArray.from_numpy(rng.random(1 << 19), block_bytes="16KiB", manager=m)
+    b = ooc.ManagedArray.from_numpy(rng.random(1 << 19), block_bytes="16KiB", manager=m)
+    assert a.nbytes == 4 * m.limit and a.n_blocks == 256
+    m.reset_counters()
+    _scan(a)
+    s = m.stats()
+    assert s["misses"] + s["preemptive_hits"] >= 250
+    assert s["hit_ratio"] >= 0.9, s
+    # Half a scan of a, then the access moves to b: the blocks loaded ahead in a are stale.
+    _scan(a, 0, 128)
+    m.reset_counters()
+    _scan(b, 0, 64)
+    s = m.stats()
+    assert s["decays"] > 0, s
+    m.reset_counters()
+    _scan(b, 64)
+    s = m.stats()
+    assert s["hit_ratio"] >= 0.9, s  # recovered
+    assert s["peak_resident_bytes"] <= m.limit
+
+
+def test_random_access_does_not_churn_the_budget(make_manager):
+    m = make_manager("1MiB")
+    a = ooc.ManagedArray.from_numpy(np.ones(1 << 19), block_bytes="16KiB", manager=m)
+    m.reset_counters()
+    order = np.random.default_rng(1).permutation(a.n_blocks)
+    for i in order:
+        with ooc.adhere_to(a.block(int(i)), const=True):
+            pass
+    s = m.stats()
+    # Loads ahead of use stay within one budget's worth plus what the few lucky hits refill.
+    assert s["preemptive_loads"] <= 12 + 2 * s["preemptive_hits"], s
+    assert s["decays"] <= 12, s
+
+
+def test_no_prefetch_when_fraction_is_zero(make_manager):
+    m = make_manager("256KiB", preemptive_fraction=0)
+    a = ooc.ManagedArray.from_numpy(np.ones(1 << 17), block_bytes="16KiB", manager=m)
+    m.reset_counters()
+    _scan(a)
+    s = m.stats()
+    assert s["preemptive_loads"] == 0 and s["misses"] >= a.n_blocks - 16
+    assert all(b.state != RESIDENT or not b.preemptive for b in m._ring)
