@@ -44,8 +44,8 @@ class PowerSpectrum:
         P(k), shape (n_bins,), field unit squared times volume.
     n_modes : numpy.ndarray
         Independent Fourier modes per bin, shape (n_bins,), int64.
-    k_edges : numpy.ndarray or Quantity
-        Bin edges, shape (n_bins + 1,).
+    k_low, k_high : numpy.ndarray or Quantity
+        Edges of each bin, shape (n_bins,) (bins holding no mode are left out).
     shot_noise : float
         Poisson shot-noise level V / N that was removed (0 when none).
     """
@@ -53,7 +53,8 @@ class PowerSpectrum:
     k: Any
     power: Any
     n_modes: np.ndarray
-    k_edges: Any
+    k_low: Any
+    k_high: Any
     shot_noise: float = 0.0
 
     @property
@@ -223,14 +224,14 @@ def power_spectrum(
     n_modes = np.round(counts[filled] / 2.0 + 0.5 * (counts[filled] % 2)).astype(np.int64)
 
     k_out: Any = k_mean
-    edges_out: Any = edges
+    low: Any = edges[:-1][filled]
+    high: Any = edges[1:][filled]
     p_out: Any = p_mean
     if box_unit is not None or value_unit is not None:
         length = box_unit if box_unit is not None else u.dimensionless_unscaled
-        k_out = k_mean / length
-        edges_out = edges / length
+        k_out, low, high = k_mean / length, low / length, high / length
         p_out = p_mean * (value_unit or u.dimensionless_unscaled) ** 2 * length**3
-    return PowerSpectrum(k_out, p_out, n_modes, edges_out, shot)
+    return PowerSpectrum(k_out, p_out, n_modes, low, high, shot)
 
 
 def kinetic_power_spectrum(
@@ -312,5 +313,6 @@ def kinetic_power_spectrum(
     scale = float(length.value) if isinstance(length, u.Quantity) else 1.0
     return PowerSpectrum(
         spectrum.k / scale / u.kpc, total * scale**3 * (u.km / u.s) ** 2 * u.kpc**3,
-        spectrum.n_modes, spectrum.k_edges / scale / u.kpc, 0.0,
+        spectrum.n_modes, spectrum.k_low / scale / u.kpc, spectrum.k_high / scale / u.kpc,
+        0.0,
     )

@@ -60,8 +60,9 @@ def test_units_and_log_bins():
     assert spectrum.k.unit == 1 / u.Mpc
     assert spectrum.power.unit == (u.km / u.s) ** 2 * u.Mpc**3
     assert len(spectrum.k) <= 8
-    assert np.all(np.diff(np.log(spectrum.k_edges.value)) == pytest.approx(
-        np.log(spectrum.k_edges.value[1] / spectrum.k_edges.value[0])))
+    ratio = spectrum.k_high.value / spectrum.k_low.value
+    np.testing.assert_allclose(ratio, ratio[0])
+    assert np.all((spectrum.k >= spectrum.k_low) & (spectrum.k < spectrum.k_high))
 
 
 def deposit(positions, n, box, window):
@@ -142,3 +143,39 @@ def test_bad_grids_are_refused():
         power_spectrum(np.full((4, 4, 4), np.nan), 1.0)
     with pytest.raises(ValueError, match="box_size"):
         power_spectrum(np.zeros((4, 4, 4)), 0.0)
+
+
+@pytest.mark.parametrize(("method", "unity"), [("snsb", True), ("snsb", False), ("cic", False)])
+def test_kinetic_spectrum_of_a_shear_wave(tmp_path, method, unity):
+    import analysis
+    from analysis.power import kinetic_power_spectrum
+    from analysis.synthetic import SyntheticSnapshot, write_gadget4_snapshot
+
+    n, box, amplitude = 24, 2400.0, 50.0
+    spacing = box / n
+    axis = (np.arange(n) + 0.5) * spacing
+    lattice = np.stack(np.meshgrid(axis, axis, axis, indexing="ij"), axis=-1).reshape(-1, 3)
+    k0 = 2 * np.pi * 2 / box
+    velocities = np.zeros_like(lattice)
+    velocities[:, 1] = amplitude * np.sin(k0 * lattice[:, 0])
+    mass = 1e-3
+    snapshot = SyntheticSnapshot(
+        box_size=box, gas_positions=lattice, gas_velocities=velocities, gas_mass=mass,
+        internal_energy=np.ones(len(lattice)), dm_positions=lattice[:10],
+        dm_velocities=np.zeros((10, 3)), dm_mass=1.0, halo_centres=np.zeros((0, 3)),
+    )
+    path = write_gadget4_snapshot(tmp_path / "wave.hdf5", snapshot,
+                                  np.full(len(lattice), 2.0 * spacing),
+                                  np.full(len(lattice), mass / spacing**3))
+    spectrum = kinetic_power_spectrum(analysis.load(path), n, method=method, unity=unity)
+    assert spectrum.k.unit == 1 / u.kpc
+    assert spectrum.power.unit == (u.km / u.s) ** 2 * u.kpc**3
+    # h = 0.7 at z = 0: physical kpc = code kpc/h / 0.7.
+    k_physical = k0 * 0.7
+    peak = np.argmax(spectrum.power.value)
+    assert spectrum.k_low.value[peak] <= k_physical < spectrum.k_high.value[peak]
+    volume = (box / 0.7) ** 3
+    variance = np.sum(spectrum.power.value * 2 * spectrum.n_modes) / volume
+    # The gridded wave keeps its variance A^2 / 2 (smoothing at k0 is slight).
+    assert variance == pytest.approx(amplitude**2 / 2, rel=0.1)
+    assert spectrum.power.value[peak] > 100 * np.median(spectrum.power.value)

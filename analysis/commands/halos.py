@@ -1,0 +1,74 @@
+"""``sphooc halos``: friends-of-friends groups of a snapshot, written as a catalogue."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from analysis.commands._common import add_memory_option, apply_memory_option
+
+__all__ = ["add_parser", "run"]
+
+
+def add_parser(subparsers: argparse._SubParsersAction) -> None:
+    """Register ``sphooc halos``.
+
+    Parameters
+    ----------
+    subparsers : argparse._SubParsersAction
+        The ``sphooc`` sub-command registry.
+    """
+    parser = subparsers.add_parser(
+        "halos",
+        help="find friends-of-friends halos and write a group catalogue",
+        description="Link particles of one species into friends-of-friends groups (out of "
+        "core by slabs when the positions exceed the memory budget) and write the groups "
+        "in the Gadget-4 fof_tab layout (Group/GroupLen, GroupMass, GroupPos) with the "
+        "group number of every particle (Particles/GroupNumber).",
+    )
+    parser.add_argument("snapshot", help="snapshot file (any file of a multi-file set)")
+    parser.add_argument("--out", required=True, help="output catalogue, .hdf5")
+    parser.add_argument("--linking-length", type=float, default=0.2,
+                        help="linking length in units of the mean inter-particle separation "
+                        "(default 0.2), or in code length units with --absolute")
+    parser.add_argument("--absolute", action="store_true",
+                        help="the linking length is in code length units")
+    parser.add_argument("--min-members", type=int, default=32,
+                        help="smallest group kept (default 32)")
+    parser.add_argument("--species", default="dm", help="species to link (default dm)")
+    add_memory_option(parser)
+    parser.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run ``sphooc halos``.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        Parsed options.
+
+    Returns
+    -------
+    int
+        Exit status.
+    """
+    import analysis
+    from analysis.halos import fof
+
+    out = Path(args.out)
+    if out.suffix not in (".hdf5", ".h5"):
+        raise ValueError(f"--out must end in .hdf5 or .h5, got {out}")
+    apply_memory_option(args)
+    snapshot = analysis.load(args.snapshot)
+    catalogue = fof(snapshot, args.linking_length, min_members=args.min_members,
+                    relative=not args.absolute, species=args.species)
+    catalogue.write(out)
+    print(f"{len(catalogue)} groups of >= {args.min_members} {args.species} particles "
+          f"(linking length {catalogue.linking_length:.4g}, {catalogue.n_slabs} slab(s))")
+    for index in range(min(5, len(catalogue))):
+        centre = ", ".join(f"{x:.5g}" for x in catalogue.centres[index])
+        print(f"  group {index}: {catalogue.lengths[index]} particles, mass "
+              f"{catalogue.masses[index]:.5g}, centre ({centre})")
+    print(f"wrote {out}")
+    return 0

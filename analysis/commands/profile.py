@@ -1,0 +1,128 @@
+"""``sphooc profile``: the radial profile of a field about one halo."""
+
+from __future__ import annotations
+
+import argparse
+
+import astropy.units as u
+import numpy as np
+
+from analysis.commands._common import add_memory_option, apply_memory_option
+from analysis.commands._curves import check_output, loglog_png
+
+__all__ = ["add_parser", "run"]
+
+
+def add_parser(subparsers: argparse._SubParsersAction) -> None:
+    """Register ``sphooc profile``.
+
+    Parameters
+    ----------
+    subparsers : argparse._SubParsersAction
+        The ``sphooc`` sub-command registry.
+    """
+    parser = subparsers.add_parser(
+        "profile",
+        help="radial profile of a field about a halo",
+        description="Radial profile about halo N of a group catalogue (--catalogue, or "
+        "the one attached to the snapshot), or, without one, of the N-th largest "
+        "friends-of-friends group of the dark matter. --field density gives the mass "
+        "density of --species in spherical shells; any other field its mass- or "
+        "volume-weighted mean per shell. Bins are log-spaced from 1 %% to 100 %% of the "
+        "halo radius.",
+    )
+    parser.add_argument("snapshot", help="snapshot file")
+    parser.add_argument("--halo", type=int, required=True, help="halo (group) number")
+    parser.add_argument("--out", required=True, help="output, .png or .csv")
+    parser.add_argument("--field", default="density",
+                        help="field name (e.g. Density, Temperature) or 'density' (default)")
+    parser.add_argument("--species", default="gas", help="species to profile (default gas)")
+    parser.add_argument("--catalogue", default=None,
+                        help="Gadget-4/Arepo fof_subhalo_tab file (default: FoF on the DM)")
+    parser.add_argument("--radius", default="Group_R_Crit200",
+                        help="catalogue radius column or a length such as '300 kpc' "
+                        "(default Group_R_Crit200, computed from particles when absent)")
+    parser.add_argument("--centre", default="shrinking_sphere",
+                        choices=["GroupPos", "shrinking_sphere", "potential_min"],
+                        help="halo centre (default shrinking_sphere)")
+    parser.add_argument("--weight", default="mass", choices=["mass", "volume", "none"],
+                        help="weighting of mean profiles (default mass)")
+    parser.add_argument("--bins", type=int, default=20, help="number of radial bins")
+    add_memory_option(parser)
+    parser.set_defaults(func=run)
+
+
+def _radius_argument(text: str) -> object:
+    try:
+        quantity = u.Quantity(text)
+    except (TypeError, ValueError):
+        return text
+    if quantity.unit.physical_type != "length":
+        raise ValueError(f"--radius {text!r} is neither a catalogue column nor a length")
+    return quantity
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run ``sphooc profile``.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        Parsed options.
+
+    Returns
+    -------
+    int
+        Exit status.
+    """
+    import analysis
+    from analysis.halos import fof, halo_region
+    from analysis.profiles import density_profile, radial_bins, radial_profile
+
+    out = check_output(args.out)
+    apply_memory_option(args)
+    snapshot = analysis.load(args.snapshot, catalogue=args.catalogue)
+    catalogue = snapshot.catalogue
+    if catalogue is None:
+        catalogue = fof(snapshot, 0.2, min_members=32)
+        print(f"friends-of-friends on the dark matter: {len(catalogue)} groups")
+    try:
+        region = halo_region(snapshot, args.halo, radius=_radius_argument(args.radius),
+                             centre=args.centre, catalogue=catalogue)
+    except IndexError as error:
+        # The command line reports ValueErrors as "error: ..." with exit status 1.
+        raise ValueError(f"--halo: {error}") from None
+    view = getattr(snapshot.select(region.sphere()), args.species)
+    if len(view) == 0:
+        raise ValueError(f"halo {args.halo} holds no {args.species} particles")
+    coordinates = view["Coordinates"]
+    positions = coordinates.to("kpc")
+    centre = coordinates.quantity_of(region.centre[None, :])[0].to(u.kpc)
+    radius = coordinates.quantity_of(np.array([region.radius]))[0].to(u.kpc)
+    box = snapshot.box_size_quantity
+    box = box.to(u.kpc)[0] if box is not None and snapshot.periodic else None
+    edges = radial_bins(0.01 * radius, radius, args.bins)
+    masses = view["Masses"].to("Msun")
+    if args.field == "density":
+        profile = density_profile(positions, masses, centre, bins=edges, box_size=box)
+        label = f"{args.species} density"
+    else:
+        values = view[args.field].to()
+        weights = None
+        if args.weight == "mass":
+            weights = masses.value
+        elif args.weight == "volume":
+            weights = (masses / view["Density"].to("Msun/kpc^3")).value
+        profile = radial_profile(positions, values, centre, bins=edges, weights=weights,
+                                 box_size=box)
+        label = f"{args.species} {args.field} ({args.weight}-weighted)"
+    if out.suffix == ".csv":
+        profile.write_csv(out, name=args.field)
+    else:
+        loglog_png(out, profile.radii, profile.values, "r [kpc]",
+                   f"{label} [{profile.values.unit}]",
+                   f"halo {args.halo}: R = {radius:.4g}")
+    print(f"halo {args.halo}: centre {np.round(centre.value, 3)} kpc, radius {radius:.5g}, "
+          f"{len(view)} {args.species} particles")
+    print(f"wrote {out}")
+    return 0
