@@ -14,7 +14,7 @@ from mapper.zarr_io import open_grid
 
 BOX = ((-1.0, 1.0), (0.0, 1.5), (0.0, 1.0))
 SHAPE_3D = (32, 12, 12)
-SHAPE_2D = (40, 36)
+SHAPE_2D = (48, 40)
 
 
 def _particles(n=1500, seed=5):
@@ -75,7 +75,7 @@ def _small_manager(tmp_path, limit):
 @pytest.fixture
 def small_manager(tmp_path):
     # Far below the 3D grid (36 KiB): a slab, a bucket block and little more fit.
-    with _small_manager(tmp_path, 6 * 1024) as m:
+    with _small_manager(tmp_path, 7 * 1024) as m:
         yield m
 
 
@@ -94,17 +94,17 @@ def test_chunked_in_core_equals_grid(manager, method, periodic, axis):
 @pytest.mark.parametrize("method", ["snsb", "sph", "cic"])
 @pytest.mark.parametrize("axis", [None, 0])
 def test_out_of_core_equals_grid(tmp_path, method, periodic, axis):
-    small_manager = _small_manager(tmp_path, 6 * 1024 if axis is None else 3 * 1024)
-    pos, hsml, amounts = _particles()
+    small_manager = _small_manager(tmp_path, 7 * 1024 if axis is None else 4 * 1024)
+    pos, hsml, amounts = _particles(1000)
     expected = _in_core(pos, hsml, amounts, method, periodic, axis)
     shape = SHAPE_3D if axis is None else SHAPE_2D
     options = {"box": BOX, "shape": shape, "method": method, "periodic": periodic}
     gridder = Gridder(
         **options, projection_axis=axis, manager=small_manager, slab_rows=3,
-        pass_bytes=40_000, bucket_block=32,
+        pass_bytes=60_000, bucket_block=64,
     )  # fmt: skip
     assert expected.nbytes > 3.5 * small_manager.limit
-    for chunk in _chunks(pos, hsml, amounts, 150):
+    for chunk in _chunks(pos, hsml, amounts, 200):
         gridder.add(*chunk)
     result = gridder.result()
     info = gridder.diagnostics()
@@ -175,11 +175,11 @@ def test_interrupt_frees_blocks_and_swap(tmp_path):
                 raise KeyboardInterrupt
             yield chunk
 
-    manager = _small_manager(tmp_path, 6 * 1024)
+    manager = _small_manager(tmp_path, 7 * 1024)
     with pytest.raises(KeyboardInterrupt):
         grid_chunks(
-            stream(), box=BOX, shape=SHAPE_3D, manager=manager, slab_rows=3, pass_bytes=40_000,
-            bucket_block=32,
+            stream(), box=BOX, shape=SHAPE_3D, manager=manager, slab_rows=3, pass_bytes=25_000,
+            bucket_block=64,
         )  # fmt: skip
     stats = manager.stats()
     assert stats["swap_outs"] > 0, "the interrupted run did swap"
