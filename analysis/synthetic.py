@@ -234,6 +234,8 @@ def write_gadget4_snapshot(
         _write_dataset(gas, "Density", densities.astype(np.float32))
         _write_dataset(gas, "SmoothingLength", smoothing_lengths.astype(np.float32))
         _write_dataset(gas, "InternalEnergy", snapshot.internal_energy.astype(np.float32))
+        # Fully ionised primordial gas (X = 0.76): n_e / n_H = 1 + 2 * Y / (4 X).
+        _write_dataset(gas, "ElectronAbundance", np.full(n_gas, 1.1579, dtype=np.float32))
         if n_dm:
             dm = file.create_group("PartType1")
             _write_dataset(dm, "Coordinates", snapshot.dm_positions)

@@ -1,0 +1,63 @@
+"""Options shared by ``sphooc project`` and ``sphooc grid``."""
+
+from __future__ import annotations
+
+import argparse
+from typing import Any
+
+import numpy as np
+
+__all__ = ["add_mapping_options", "parse_box", "species_of"]
+
+_SPECIES = {"gas": 0, "dm": 1, "stars": 4, "bh": 5}
+
+
+def add_mapping_options(parser: argparse.ArgumentParser, default_resolution: int) -> None:
+    """Add the field, method, kernel, box, species and resolution options.
+
+    Parameters
+    ----------
+    parser : argparse.ArgumentParser
+        The sub-command's parser.
+    default_resolution : int
+        Default cells (pixels) per side.
+    """
+    parser.add_argument("snapshot", help="snapshot file (any file of a multi-file set)")
+    parser.add_argument("--field", default="Density",
+                        help="Density (mass per area/volume, default) or any field, mapped "
+                        "as its mass-weighted mean (e.g. Temperature)")
+    parser.add_argument("--resolution", type=int, default=default_resolution,
+                        help=f"cells per side (default {default_resolution})")
+    parser.add_argument("--method", default="snsb",
+                        help="snsb (mass-conserving, default), sph, broadened, ngp, cic, tsc")
+    parser.add_argument("--kernel", default=None,
+                        help="SPH kernel (default: the snapshot's, cubic_spline for Gadget)")
+    parser.add_argument("--box", type=float, nargs=6, default=None,
+                        metavar=("X0", "X1", "Y0", "Y1", "Z0", "Z1"),
+                        help="region in the snapshot's Coordinates units (default: the "
+                        "periodic box, or the particles' extent)")
+    parser.add_argument("--species", default="gas",
+                        help="gas (default), dm, stars, bh or a type number; types without "
+                        "smoothing lengths get SPH estimates")
+
+
+def parse_box(values: list[float] | None) -> np.ndarray | None:
+    """``--box X0 X1 Y0 Y1 Z0 Z1`` as a (3, 2) array, checked; None when not given."""
+    if values is None:
+        return None
+    box = np.asarray(values, dtype=np.float64).reshape(3, 2)
+    if not np.all(np.isfinite(box)) or np.any(box[:, 1] <= box[:, 0]):
+        raise ValueError(f"--box: every upper bound must exceed its lower bound, got {values}")
+    return box
+
+
+def species_of(snapshot: Any, name: str) -> Any:
+    """The species view named by ``--species``."""
+    if name in _SPECIES:
+        return snapshot.part(_SPECIES[name])
+    try:
+        return snapshot.part(int(name))
+    except ValueError:
+        raise ValueError(
+            f"--species: expected one of {', '.join(_SPECIES)} or a type number, got {name!r}"
+        ) from None

@@ -1,0 +1,63 @@
+"""``sphooc grid``: a 3D grid of a snapshot field, written to zarr (or .npy / FITS)."""
+
+from __future__ import annotations
+
+import argparse
+
+from analysis.commands._common import add_memory_option, apply_memory_option
+from analysis.commands._mapping import add_mapping_options, parse_box, species_of
+
+__all__ = ["add_parser", "run"]
+
+
+def add_parser(subparsers: argparse._SubParsersAction) -> None:
+    """Register ``sphooc grid``.
+
+    Parameters
+    ----------
+    subparsers : argparse._SubParsersAction
+        The ``sphooc`` sub-command registry.
+    """
+    parser = subparsers.add_parser(
+        "grid",
+        help="grid a field in 3D (zarr store; grids may exceed the memory budget)",
+        description="Deposit a field onto a 3D grid with SNSB (or another method), "
+        "streaming the particles; grids larger than the memory budget are held as swapped "
+        "slabs and written to zarr slab by slab.",
+    )
+    add_mapping_options(parser, default_resolution=256)
+    parser.add_argument("--out", required=True, help="output: .zarr (any size), .npy or .fits")
+    add_memory_option(parser)
+    parser.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run ``sphooc grid``.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        Parsed options.
+
+    Returns
+    -------
+    int
+        Exit status.
+    """
+    import analysis
+    from analysis.maps import grid
+    from analysis.output import check_output_path, write_map
+
+    out = check_output_path(args.out, (".zarr", ".npy", ".fits"))
+    box = parse_box(args.box)
+    if args.resolution < 1:
+        raise ValueError(f"--resolution must be positive, got {args.resolution}")
+    apply_memory_option(args)
+    species = species_of(analysis.load(args.snapshot), args.species)
+    result = grid(species, args.field, resolution=args.resolution, box=box,
+                  method=args.method, kernel=args.kernel)
+    write_map(result, out)
+    if result.field == "Density" and result.mass_error == result.mass_error:
+        print(f"mass on the grid vs particles in the box: {result.mass_error:+.3e} relative")
+    print(f"wrote {out}")
+    return 0

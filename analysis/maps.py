@@ -1,0 +1,308 @@
+"""Maps and grids of snapshot fields: the streaming glue between snapshots and mapper.
+
+``project(species, "Density")`` gives the surface density, ``project(species,
+"Temperature")`` the mass-weighted mean temperature along the line of sight; ``grid``
+does the same on a 3D grid. Particles are streamed chunk by chunk from the snapshot
+through :func:`mapper.project_chunks` / :func:`mapper.grid_chunks`, so neither the
+particles nor (for grids) the result need to fit the memory budget.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from typing import Any
+
+import astropy.units as u
+import numpy as np
+
+from mapper.gridder import grid_chunks, project_chunks
+
+__all__ = ["Map", "box_of", "grid", "project"]
+
+_AXES = {"x": 0, "y": 1, "z": 2, 0: 0, 1: 1, 2: 2}
+
+
+@dataclass(frozen=True)
+class Map:
+    """A 2D map or 3D grid of a field, with its geometry and units.
+
+    Attributes
+    ----------
+    values : astropy.units.Quantity or ooc.ManagedArray
+        The map, shape (n_a, n_b) for projections (axes in increasing order) or
+        (nx, ny, nz) for grids, physical units; a managed array (code units, see
+        ``code_unit``) when a grid is larger than the memory budget.
+    field : str
+        The field mapped; ``"Density"`` means mass per area (or volume).
+    box : numpy.ndarray
+        ``[[x0, x1], [y0, y1], [z0, z1]]`` in code units (comoving) of Coordinates.
+    axis : int or None
+        Line of sight of a projection, None for a 3D grid.
+    length_unit : astropy.units.Quantity
+        One code length in physical units (for the axes of a figure).
+    code_unit : astropy.units.Quantity
+        The physical value of 1.0 in a managed (out-of-core) result.
+    method, kernel : str
+        How the map was made.
+    mass_error : float
+        Relative difference between the mass on the map and the mass of the particles
+        whose centres lie in the box (density maps only, NaN otherwise).
+    """
+
+    values: Any
+    field: str
+    box: np.ndarray
+    axis: int | None
+    length_unit: u.Quantity
+    code_unit: u.Quantity
+    method: str
+    kernel: str
+    mass_error: float = float("nan")
+    info: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def extent(self) -> tuple[float, float, float, float]:
+        """``(a0, a1, b0, b1)`` of a projection in physical units of ``length_unit``."""
+        if self.axis is None:
+            raise ValueError("extent is defined for projections only")
+        a, b = (i for i in range(3) if i != self.axis)
+        scale = self.length_unit.value
+        return (
+            self.box[a, 0] * scale, self.box[a, 1] * scale,
+            self.box[b, 0] * scale, self.box[b, 1] * scale,
+        )
+
+
+def _parse_axis(axis: int | str) -> int:
+    try:
+        return _AXES[axis]
+    except (KeyError, TypeError):
+        raise ValueError(f"axis must be x, y, z or 0, 1, 2, got {axis!r}") from None
+
+
+def box_of(species: Any) -> np.ndarray:
+    """The region to map by default: the periodic box, else the particles' extent.
+
+    Parameters
+    ----------
+    species : analysis.Species
+        Particles to map.
+
+    Returns
+    -------
+    numpy.ndarray of float64, shape (3, 2)
+        ``[[x0, x1], [y0, y1], [z0, z1]]`` in code units of Coordinates.
+    """
+    if species.periodic and species.box_size is not None and species.rows is None:
+        return np.stack([np.zeros(3), np.asarray(species.box_size, dtype=np.float64)], axis=1)
+    low = np.full(3, np.inf)
+    high = np.full(3, -np.inf)
+    for _, _, block in species["Coordinates"].iter_blocks():
+        if len(block):
+            low = np.minimum(low, block.min(axis=0))
+            high = np.maximum(high, block.max(axis=0))
+    if not np.all(np.isfinite(low)):
+        raise ValueError(f"snapshot {species.path}: no particles of type {species.number} to map")
+    # A little margin so that particles on the upper face count (the box is half open).
+    margin = 1e-9 * np.maximum(high - low, 1.0)
+    return np.stack([low, high + margin], axis=1)
+
+
+def _unit_of(species: Any, name: str) -> u.Quantity:
+    """Physical value of 1.0 code unit of a field."""
+    return species[name].quantity_of(np.ones(1))[0]
+
+
+def _chunks(
+    species: Any, value_field: str | None, weighted: bool
+) -> Iterator[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    names = ["Coordinates", "SmoothingLength", "Masses"]
+    if value_field is not None:
+        names.append(value_field)
+    for chunk in species.iter_chunks(names):
+        amounts = np.asarray(chunk["Masses"], dtype=np.float64)
+        if value_field is not None and weighted:
+            amounts = amounts * np.asarray(chunk[value_field], dtype=np.float64)
+        yield chunk["Coordinates"], chunk["SmoothingLength"], amounts
+
+
+def _mapped(
+    species: Any,
+    field_name: str,
+    *,
+    axis: int | None,
+    resolution: int | tuple[int, ...],
+    box: Any,
+    method: str,
+    kernel: str | None,
+    manager: Any,
+    progress: bool | None,
+) -> Map:
+    if len(species) == 0:
+        raise ValueError(f"snapshot {species.path}: no particles of type {species.number} to map")
+    for name in ("Coordinates", "SmoothingLength", "Masses"):
+        if name not in species:
+            raise KeyError(
+                f"snapshot {species.path}: particle type {species.number} has no {name!r}, "
+                "which mapping needs (estimate smoothing lengths with analysis.sph first)"
+            )
+    full_box = box is None
+    region = box_of(species) if full_box else np.asarray(box, dtype=np.float64).reshape(3, 2)
+    periodic = bool(full_box and species.periodic and species.rows is None)
+    kernel_name = kernel or species.kernel or "cubic_spline"
+    ndim = 3 if axis is None else 2
+    shape = (resolution,) * ndim if np.isscalar(resolution) else tuple(resolution)
+    options = {"box": region, "shape": shape, "method": method, "kernel": kernel_name,
+                   "periodic": periodic, "manager": manager, "progress": progress}
+    run = (lambda chunks: grid_chunks(chunks, **options)) if axis is None else (
+        lambda chunks: project_chunks(chunks, axis=axis, **options)
+    )
+    length = _unit_of(species, "Coordinates")
+    mass = _unit_of(species, "Masses")
+    per_cell = length ** ndim
+    is_density = field_name == "Density"
+    total = run(_chunks(species, None, False))
+    if is_density:
+        code_unit = (mass / per_cell).decompose()
+        values = total
+    else:
+        if field_name not in species:
+            species[field_name]  # raises the KeyError naming the file and field
+        weighted = run(_chunks(species, field_name, True))
+        code_unit = _unit_of(species, field_name)
+        values = _ratio(weighted, total)
+    mass_error = float("nan")
+    if is_density and isinstance(values, np.ndarray):
+        inside = _mass_inside(species, region, periodic)
+        widths = region[:, 1] - region[:, 0]
+        mapped_axes = [i for i in range(3) if i != axis]
+        cell = float(np.prod(widths[mapped_axes]) / np.prod(shape))
+        mapped = float(values.sum() * cell)
+        mass_error = (mapped - inside) / inside if inside > 0 else float("nan")
+    if isinstance(values, np.ndarray):
+        values = (values * code_unit).to(_display_unit(field_name, code_unit, ndim))
+    return Map(values=values, field=field_name, box=region, axis=axis,
+               length_unit=length.to(u.kpc), code_unit=code_unit, method=method,
+               kernel=kernel_name, mass_error=mass_error,
+               info={"n_particles": len(species), "periodic": periodic})
+
+
+def _ratio(numerator: Any, denominator: Any) -> Any:
+    if isinstance(numerator, np.ndarray) and isinstance(denominator, np.ndarray):
+        out = np.zeros_like(numerator)
+        np.divide(numerator, denominator, out=out, where=denominator > 0)
+        return out
+    # Managed (out-of-core) results: divide block by block in place.
+    for (start, stop, top), (_, _, bottom) in zip(
+        numerator.iter_blocks(const=False), denominator.iter_blocks(const=True), strict=True
+    ):
+        np.divide(top, bottom, out=top, where=bottom > 0)
+        top[bottom <= 0] = 0.0
+        del start, stop
+    denominator.free()
+    return numerator
+
+
+def _display_unit(field_name: str, code_unit: u.Quantity, ndim: int) -> u.UnitBase:
+    if field_name == "Density":
+        return u.Msun / u.kpc**ndim
+    physical = code_unit.unit
+    return u.K if physical.is_equivalent(u.K) else physical
+
+
+def _mass_inside(species: Any, region: np.ndarray, periodic: bool) -> float:
+    # A periodic map covers the whole box: every particle belongs on it.
+    axes = [] if periodic else [0, 1, 2]
+    total = 0.0
+    for chunk in species.iter_chunks(["Coordinates", "Masses"]):
+        positions = chunk["Coordinates"]
+        keep = np.ones(len(positions), dtype=bool)
+        for i in axes:
+            keep &= (positions[:, i] >= region[i, 0]) & (positions[:, i] < region[i, 1])
+        total += float(np.sum(chunk["Masses"][keep], dtype=np.float64))
+    return total
+
+
+def project(
+    species: Any,
+    field: str = "Density",
+    *,
+    axis: int | str = "z",
+    resolution: int | tuple[int, int] = 512,
+    box: Any = None,
+    method: str = "snsb",
+    kernel: str | None = None,
+    manager: Any = None,
+    progress: bool | None = None,
+) -> Map:
+    """Project a field of one particle type along an axis, streaming the particles.
+
+    Parameters
+    ----------
+    species : analysis.Species
+        The particles (a species view or a selection of one), e.g. ``snap.gas``.
+    field : str
+        ``"Density"`` for the surface density (mass per area), any other field for
+        its mass-weighted mean along the line of sight.
+    axis : {"x", "y", "z", 0, 1, 2}
+        Line of sight.
+    resolution : int or (int, int)
+        Pixels along the two remaining axes.
+    box : array_like, optional
+        ``((x0, x1), (y0, y1), (z0, z1))`` in code units of Coordinates; the periodic
+        box (or the particles' extent) when omitted. Particles count when their centre
+        lies inside the box's extent along ``axis``.
+    method : str
+        ``"snsb"`` (mass-conserving), ``"sph"``, ``"broadened"``, ``"ngp"``, ``"cic"``
+        or ``"tsc"``.
+    kernel : str, optional
+        SPH kernel; the snapshot's (cubic spline for Gadget) when omitted.
+    manager : ooc.MemoryManager, optional
+        Memory budget for the streaming; the process default when omitted.
+    progress : bool, optional
+        Show a progress bar (default: for long inputs on a terminal).
+
+    Returns
+    -------
+    Map
+        ``values`` in Msun/kpc^2 (density) or the field's physical unit, indexed
+        ``[a, b]`` over the two remaining axes in increasing order.
+    """
+    return _mapped(species, field, axis=_parse_axis(axis), resolution=resolution, box=box,
+                   method=method, kernel=kernel, manager=manager, progress=progress)
+
+
+def grid(
+    species: Any,
+    field: str = "Density",
+    *,
+    resolution: int | tuple[int, int, int] = 128,
+    box: Any = None,
+    method: str = "snsb",
+    kernel: str | None = None,
+    manager: Any = None,
+    progress: bool | None = None,
+) -> Map:
+    """Grid a field of one particle type in 3D, streaming the particles.
+
+    Parameters
+    ----------
+    species : analysis.Species
+        The particles, e.g. ``snap.gas``.
+    field : str
+        ``"Density"`` for mass per volume, any other field for its mass-weighted mean.
+    resolution : int or (int, int, int)
+        Cells per axis.
+    box, method, kernel, manager, progress
+        As for :func:`project`.
+
+    Returns
+    -------
+    Map
+        ``values`` in Msun/kpc^3 (density) or the field's unit, indexed ``[ix, iy, iz]``;
+        an ``ooc.ManagedArray`` in code units (multiply by ``code_unit``) when the grid
+        does not fit the memory budget.
+    """
+    return _mapped(species, field, axis=None, resolution=resolution, box=box, method=method,
+                   kernel=kernel, manager=manager, progress=progress)

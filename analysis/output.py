@@ -1,0 +1,130 @@
+"""Writing maps and grids to files: PNG, FITS, NumPy and zarr, chosen by suffix."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from mapper.zarr_io import write_grid
+
+__all__ = ["MAP_SUFFIXES", "check_output_path", "write_map"]
+
+MAP_SUFFIXES = (".png", ".fits", ".npy", ".zarr")
+_AXIS_NAMES = "xyz"
+
+
+def check_output_path(path: str | Path, suffixes: tuple[str, ...] = MAP_SUFFIXES) -> Path:
+    """Validate an output path before any work is done.
+
+    Parameters
+    ----------
+    path : str or Path
+        Output file.
+    suffixes : tuple of str
+        Accepted suffixes.
+
+    Returns
+    -------
+    Path
+        The path.
+
+    Raises
+    ------
+    ValueError
+        When the suffix is not accepted or the parent directory does not exist.
+    """
+    path = Path(path)
+    if path.suffix.lower() not in suffixes:
+        raise ValueError(f"--out {path}: expected one of {', '.join(suffixes)}")
+    if not path.parent.exists():
+        raise ValueError(f"--out {path}: directory {path.parent} does not exist")
+    return path
+
+
+def _attributes(map_: Any) -> dict[str, Any]:
+    unit = getattr(map_.values, "unit", None)
+    return {
+        "field": map_.field,
+        "unit": str(unit if unit is not None else map_.code_unit),
+        "method": map_.method,
+        "kernel": map_.kernel,
+        "axis": None if map_.axis is None else _AXIS_NAMES[map_.axis],
+        "box_code_units": np.asarray(map_.box).tolist(),
+        "length_unit_kpc": float(map_.length_unit.to_value("kpc")),
+    }
+
+
+def _write_fits(map_: Any, path: Path) -> None:
+    from astropy.io import fits
+
+    values = np.asarray(map_.values.value, dtype=np.float64)
+    # FITS stores the first axis fastest: transpose so NAXIS1 runs along the first map axis.
+    hdu = fits.PrimaryHDU(values.T)
+    header = hdu.header
+    header["BUNIT"] = map_.values.unit.to_string("fits")
+    mapped = [i for i in range(3) if i != map_.axis] if map_.axis is not None else [0, 1, 2]
+    scale = float(map_.length_unit.to_value("kpc"))
+    for number, axis in enumerate(mapped, start=1):
+        low, high = map_.box[axis]
+        step = (high - low) / values.shape[number - 1] * scale
+        header[f"CTYPE{number}"] = _AXIS_NAMES[axis].upper()
+        header[f"CUNIT{number}"] = "kpc"
+        header[f"CRPIX{number}"] = 1.0
+        header[f"CRVAL{number}"] = low * scale + 0.5 * step
+        header[f"CDELT{number}"] = step
+    header["FIELD"] = map_.field
+    header["METHOD"] = map_.method
+    header["KERNEL"] = map_.kernel
+    if map_.axis is not None:
+        header["LOSAXIS"] = _AXIS_NAMES[map_.axis]
+    if np.isfinite(map_.mass_error):
+        header["MASSERR"] = (map_.mass_error, "relative mass error of the map")
+    partial = path.with_name(path.name + ".partial")
+    hdu.writeto(partial, overwrite=True)
+    partial.replace(path)
+
+
+def write_map(map_: Any, path: str | Path) -> Path:
+    """Write a map or grid to ``path``; the suffix picks the format.
+
+    Parameters
+    ----------
+    map_ : analysis.maps.Map
+        The result of :func:`analysis.maps.project` or :func:`analysis.maps.grid`.
+    path : str or Path
+        ``.png`` (figure with colour bar, physical axes and units; projections only),
+        ``.fits`` (with BUNIT and WCS keywords), ``.npy`` (values in the map's unit) or
+        ``.zarr`` (chunked, compressed; large grids are written slab by slab).
+
+    Returns
+    -------
+    Path
+        The file written; files are written under a temporary name and renamed when
+        complete, so an interrupted run leaves no half-written output.
+    """
+    path = check_output_path(path)
+    suffix = path.suffix.lower()
+    if suffix == ".zarr":
+        values = map_.values
+        source = values.value if hasattr(values, "unit") else values
+        write_grid(path, source, attributes=_attributes(map_), overwrite=True)
+        return path
+    if not hasattr(map_.values, "unit"):
+        raise ValueError(
+            f"--out {path}: the grid does not fit the memory budget; write it to .zarr"
+        )
+    if suffix == ".png":
+        from analysis.plot import save_map_figure
+
+        if map_.axis is None:
+            raise ValueError(f"--out {path}: PNG is for projections; use .zarr, .npy or .fits")
+        save_map_figure([map_], path)
+    elif suffix == ".fits":
+        _write_fits(map_, path)
+    else:
+        partial = path.with_name(path.name + ".partial.npy")
+        np.save(partial, np.asarray(map_.values.value))
+        partial.replace(path)
+    return path
