@@ -32,6 +32,12 @@ MODE_SNSB = 1
 S_MIN = 1e-4
 #: Particles per work unit; units are dealt to threads round-robin to balance load.
 CHUNK = 512
+#: Kernel values of one particle kept per thread between the two passes (512 KiB); a
+#: larger footprint is looked up twice instead.
+BUFFER = 1 << 16
+#: Let LLVM reassociate and fuse floating-point operations so that the gathers and the S
+#: sums vectorise; inputs are checked finite, so no NaN/inf semantics are needed.
+FASTMATH = {"reassoc", "contract", "nsz", "arcp"}
 
 _CACHE: dict[str, Callable[..., None]] = {}
 
@@ -39,7 +45,7 @@ _CACHE: dict[str, Callable[..., None]] = {}
 def _make(table: np.ndarray) -> Callable[..., None]:
     scale = float(TABLE_SIZE)
 
-    @numba.njit(parallel=True, cache=True, nogil=True)
+    @numba.njit(parallel=True, cache=True, nogil=True, fastmath=FASTMATH)
     def deposit(
         pos, hsml, amounts, s_in, s_out, scratch,
         ax0, ax1, x0, y0, dx, dy, nx, ny, periodic,
@@ -51,6 +57,9 @@ def _make(table: np.ndarray) -> Callable[..., None]:
         cell_area = dx * dy
         n_units = (n + CHUNK - 1) // CHUNK
         for t in prange(threads):
+            # Per-thread buffer of one particle's kernel values: pass 1 fills it, pass 2
+            # scatters it, so each value is looked up once.
+            weights = np.empty(BUFFER)
             base = t * rows * ny
             for unit in range(t, n_units, threads):
                 for p in range(unit * CHUNK, min(n, (unit + 1) * CHUNK)):
@@ -92,12 +101,16 @@ def _make(table: np.ndarray) -> Callable[..., None]:
                         if do_deposit and ci >= row_lo and ci < row_hi:
                             scratch[base + (ci - row_lo) * ny + cj] += amount / cell_area
                         continue
+                    need_s = not have_s and (mode == MODE_SNSB or do_s_out)
+                    bound = (ihi - ilo + 1) * (int(2.0 * hy) + 2)
+                    buffered = need_s and do_deposit and bound <= BUFFER
                     # Pass 1: the discrete kernel sum S (eq. VI-15) over the full grid.
                     s_raw = 1.0
                     if have_s:
                         s_raw = s_in[p]
-                    elif mode == MODE_SNSB or do_s_out:
+                    elif need_s:
                         total = 0.0
+                        count = 0
                         for i in range(ilo, ihi + 1):
                             du = (i + 0.5 - px) * inv_hx
                             cu = du * du
@@ -109,11 +122,24 @@ def _make(table: np.ndarray) -> Callable[..., None]:
                             if not periodic:
                                 jlo = max(jlo, 0)
                                 jhi = min(jhi, ny - 1)
-                            for j in range(jlo, jhi + 1):
-                                dv = (j + 0.5 - py) * inv_hy
-                                x = min(cu + dv * dv, 1.0) * scale
-                                k = int(x)
-                                total += table[k] + (x - k) * (table[k + 1] - table[k])
+                            offset = jlo + 0.5 - py
+                            if buffered:
+                                for m in range(jhi - jlo + 1):
+                                    dv = (offset + m) * inv_hy
+                                    x = min(cu + dv * dv, 1.0) * scale
+                                    ki = np.int64(x)
+                                    k = np.uint64(ki)
+                                    w = table[k] + (x - ki) * (table[k + 1] - table[k])
+                                    weights[np.uint64(count + m)] = w
+                                    total += w
+                                count += max(jhi - jlo + 1, 0)
+                            else:
+                                for m in range(jhi - jlo + 1):
+                                    dv = (offset + m) * inv_hy
+                                    x = min(cu + dv * dv, 1.0) * scale
+                                    ki = np.int64(x)
+                                    k = np.uint64(ki)
+                                    total += table[k] + (x - ki) * (table[k + 1] - table[k])
                         s_raw = total * cell_area / (H * H)
                     if do_s_out:
                         s_out[p] = s_raw
@@ -128,12 +154,8 @@ def _make(table: np.ndarray) -> Callable[..., None]:
                         if not cut:
                             coef = amount / (s_raw * H * H)
                     # Pass 2: deposit onto the rows this call holds.
+                    count = 0
                     for i in range(ilo, ihi + 1):
-                        r = i
-                        if periodic:
-                            r = i % nx
-                        if r < row_lo or r >= row_hi:
-                            continue
                         du = (i + 0.5 - px) * inv_hx
                         cu = du * du
                         if cu >= 1.0:
@@ -144,20 +166,32 @@ def _make(table: np.ndarray) -> Callable[..., None]:
                         if not periodic:
                             jlo = max(jlo, 0)
                             jhi = min(jhi, ny - 1)
+                        first = count
+                        count += max(jhi - jlo + 1, 0)
+                        r = i % nx if periodic else i
+                        if r < row_lo or r >= row_hi:
+                            continue
                         row = base + (r - row_lo) * ny
                         j = jlo
                         while j <= jhi:
                             # A run of columns that is contiguous after wrapping.
                             jj0 = j % ny if periodic else j
                             run = min(jhi - j + 1, ny - jj0)
-                            start = row + jj0
-                            offset = j + 0.5 - py
-                            for m in range(run):
-                                dv = (offset + m) * inv_hy
-                                x = min(cu + dv * dv, 1.0) * scale
-                                k = int(x)
-                                w = table[k] + (x - k) * (table[k + 1] - table[k])
-                                scratch[start + m] += coef * w
+                            start = np.uint64(row + jj0)
+                            if buffered:
+                                source = np.uint64(first + j - jlo)
+                                for m in range(run):
+                                    um = np.uint64(m)
+                                    scratch[start + um] += coef * weights[source + um]
+                            else:
+                                offset = j + 0.5 - py
+                                for m in range(run):
+                                    dv = (offset + m) * inv_hy
+                                    x = min(cu + dv * dv, 1.0) * scale
+                                    ki = np.int64(x)
+                                    k = np.uint64(ki)
+                                    w = table[k] + (x - ki) * (table[k + 1] - table[k])
+                                    scratch[start + np.uint64(m)] += coef * w
                             j += run
 
     return deposit

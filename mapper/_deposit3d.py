@@ -16,7 +16,7 @@ import numba
 import numpy as np
 from numba import prange
 
-from mapper._deposit2d import CHUNK, MODE_SNSB, S_MIN
+from mapper._deposit2d import BUFFER, CHUNK, FASTMATH, MODE_SNSB, S_MIN
 from mapper.kernels import get_kernel
 
 __all__ = ["deposit_kernel_3d", "run_3d"]
@@ -48,7 +48,7 @@ def _shape(index: int, q: float) -> float:
 
 
 def _make(index: int, norm: float) -> Callable[..., None]:
-    @numba.njit(parallel=True, cache=True, nogil=True)
+    @numba.njit(parallel=True, cache=True, nogil=True, fastmath=FASTMATH)
     def deposit(
         pos, hsml, amounts, s_in, s_out, scratch,
         x0, y0, z0, dx, dy, dz, nx, ny, nz, periodic,
@@ -60,6 +60,7 @@ def _make(index: int, norm: float) -> Callable[..., None]:
         cell_volume = dx * dy * dz
         n_units = (n + CHUNK - 1) // CHUNK
         for t in prange(threads):
+            weights = np.empty(BUFFER)  # one particle's kernel values, as in 2D
             base = t * rows * plane
             for unit in range(t, n_units, threads):
                 for p in range(unit * CHUNK, min(n, (unit + 1) * CHUNK)):
@@ -111,11 +112,15 @@ def _make(index: int, norm: float) -> Callable[..., None]:
                             cell = base + (ci - row_lo) * plane + cj * nz + ck
                             scratch[cell] += amount / cell_volume
                         continue
+                    need_s = not have_s and (mode == MODE_SNSB or do_s_out)
+                    bound = (ihi - ilo + 1) * (int(2.0 * hy) + 2) * (int(2.0 * hz) + 2)
+                    buffered = need_s and do_deposit and bound <= BUFFER
                     s_raw = 1.0
                     if have_s:
                         s_raw = s_in[p]
-                    elif mode == MODE_SNSB or do_s_out:
+                    elif need_s:
                         total = 0.0
+                        count = 0
                         for i in range(ilo, ihi + 1):
                             du = (i + 0.5 - px) * inv_hx
                             cu = du * du
@@ -138,9 +143,18 @@ def _make(index: int, norm: float) -> Callable[..., None]:
                                 if not periodic:
                                     klo = max(klo, 0)
                                     khi = min(khi, nz - 1)
-                                for k in range(klo, khi + 1):
-                                    dw = (k + 0.5 - pz) * inv_hz
-                                    total += _shape(index, math.sqrt(cv + dw * dw))
+                                offset = klo + 0.5 - pz
+                                if buffered:
+                                    for m in range(khi - klo + 1):
+                                        dw = (offset + m) * inv_hz
+                                        w = _shape(index, math.sqrt(cv + dw * dw))
+                                        weights[np.uint64(count + m)] = w
+                                        total += w
+                                    count += max(khi - klo + 1, 0)
+                                else:
+                                    for m in range(khi - klo + 1):
+                                        dw = (offset + m) * inv_hz
+                                        total += _shape(index, math.sqrt(cv + dw * dw))
                         s_raw = total * norm * cell_volume / (H * H * H)
                     if do_s_out:
                         s_out[p] = s_raw
@@ -155,11 +169,11 @@ def _make(index: int, norm: float) -> Callable[..., None]:
                             continue
                         if not cut:
                             coef = coef / s_raw
+                    count = 0
                     for i in range(ilo, ihi + 1):
-                        r = i
-                        if periodic:
-                            r = i % nx
-                        if r < row_lo or r >= row_hi:
+                        r = i % nx if periodic else i
+                        held = r >= row_lo and r < row_hi
+                        if not held and not buffered:
                             continue
                         du = (i + 0.5 - px) * inv_hx
                         cu = du * du
@@ -177,24 +191,34 @@ def _make(index: int, norm: float) -> Callable[..., None]:
                             cv = cu + dv * dv
                             if cv >= 1.0:
                                 continue
-                            jj = j % ny if periodic else j
                             half_z = math.sqrt(1.0 - cv) * hz
                             klo = math.ceil(pz - half_z - 0.5)
                             khi = math.floor(pz + half_z - 0.5)
                             if not periodic:
                                 klo = max(klo, 0)
                                 khi = min(khi, nz - 1)
+                            first = count
+                            count += max(khi - klo + 1, 0)
+                            if not held:
+                                continue
+                            jj = j % ny if periodic else j
                             line = slab_row + jj * nz
                             k = klo
                             while k <= khi:
                                 kk0 = k % nz if periodic else k
                                 run = min(khi - k + 1, nz - kk0)
-                                start = line + kk0
-                                offset = k + 0.5 - pz
-                                for m in range(run):
-                                    dw = (offset + m) * inv_hz
-                                    w = _shape(index, math.sqrt(cv + dw * dw))
-                                    scratch[start + m] += coef * w
+                                start = np.uint64(line + kk0)
+                                if buffered:
+                                    source = np.uint64(first + k - klo)
+                                    for m in range(run):
+                                        um = np.uint64(m)
+                                        scratch[start + um] += coef * weights[source + um]
+                                else:
+                                    offset = k + 0.5 - pz
+                                    for m in range(run):
+                                        dw = (offset + m) * inv_hz
+                                        w = _shape(index, math.sqrt(cv + dw * dw))
+                                        scratch[start + np.uint64(m)] += coef * w
                                 k += run
 
     return deposit
