@@ -31,8 +31,8 @@ class Map:
     ----------
     values : astropy.units.Quantity or ooc.ManagedArray
         The map, shape (n_a, n_b) for projections (axes in increasing order) or
-        (nx, ny, nz) for grids, physical units; a managed array (code units, see
-        ``code_unit``) when a grid is larger than the memory budget.
+        (nx, ny, nz) for grids, physical units; an ``ooc.ManagedArray`` of values in
+        ``unit`` when a grid is larger than the memory budget.
     field : str
         The field mapped; ``"Density"`` means mass per area (or volume).
     box : numpy.ndarray
@@ -41,8 +41,8 @@ class Map:
         Line of sight of a projection, None for a 3D grid.
     length_unit : astropy.units.Quantity
         One code length in physical units (for the axes of a figure).
-    code_unit : astropy.units.Quantity
-        The physical value of 1.0 in a managed (out-of-core) result.
+    unit : astropy.units.UnitBase
+        Unit of ``values`` (Msun/kpc^2 or Msun/kpc^3 for density, else the field's).
     method, kernel : str
         How the map was made.
     mass_error : float
@@ -55,7 +55,7 @@ class Map:
     box: np.ndarray
     axis: int | None
     length_unit: u.Quantity
-    code_unit: u.Quantity
+    unit: u.UnitBase
     method: str
     kernel: str
     mass_error: float = float("nan")
@@ -180,10 +180,16 @@ def _mapped(
         cell = float(np.prod(widths[mapped_axes]) / np.prod(shape))
         mapped = float(values.sum() * cell)
         mass_error = (mapped - inside) / inside if inside > 0 else float("nan")
+    unit = _display_unit(field_name, code_unit, ndim)
+    factor = float(code_unit.to_value(unit))
     if isinstance(values, np.ndarray):
-        values = (values * code_unit).to(_display_unit(field_name, code_unit, ndim))
+        values = u.Quantity(values * factor, unit, copy=False)
+    else:
+        # Out of core: convert slab by slab, in place.
+        for _, _, block in values.iter_blocks(const=False):
+            block *= factor
     return Map(values=values, field=field_name, box=region, axis=axis,
-               length_unit=length.to(u.kpc), code_unit=code_unit, method=method,
+               length_unit=length.to(u.kpc), unit=unit, method=method,
                kernel=kernel_name, mass_error=mass_error,
                info={"n_particles": len(species), "periodic": periodic})
 
@@ -301,8 +307,8 @@ def grid(
     -------
     Map
         ``values`` in Msun/kpc^3 (density) or the field's unit, indexed ``[ix, iy, iz]``;
-        an ``ooc.ManagedArray`` in code units (multiply by ``code_unit``) when the grid
-        does not fit the memory budget.
+        an ``ooc.ManagedArray`` (values in ``Map.unit``) when the grid does not fit
+        the memory budget.
     """
     return _mapped(species, field, axis=None, resolution=resolution, box=box, method=method,
                    kernel=kernel, manager=manager, progress=progress)

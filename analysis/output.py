@@ -44,10 +44,9 @@ def check_output_path(path: str | Path, suffixes: tuple[str, ...] = MAP_SUFFIXES
 
 
 def _attributes(map_: Any) -> dict[str, Any]:
-    unit = getattr(map_.values, "unit", None)
     return {
         "field": map_.field,
-        "unit": str(unit if unit is not None else map_.code_unit),
+        "unit": map_.unit.to_string(),
         "method": map_.method,
         "kernel": map_.kernel,
         "axis": None if map_.axis is None else _AXIS_NAMES[map_.axis],
