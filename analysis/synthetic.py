@@ -120,7 +120,7 @@ def clumpy_particles(
         gas.append(centre + offsets)
         # Hotter gas in the centres of the bigger clumps, cooler at their edges.
         distance = np.linalg.norm(offsets, axis=1)
-        internal_energy.append(2.0e4 * (radius / r200[0]) ** 2 / (1.0 + distance / (0.3 * radius)))
+        internal_energy.append(2.0e5 * (radius / r200[0]) ** 2 / (1.0 + distance / (0.3 * radius)))
     dm = []
     for centre, count, radius in zip(centres, rng.multinomial(n_dm, weights), r200, strict=True):
         dm.append(centre + _nfw_offsets(rng, int(count), radius, 8.0))
