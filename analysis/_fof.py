@@ -10,24 +10,20 @@ import numpy as np
 from numba import njit
 
 __all__ = [
-    "assign_cells",
+    "cell_keys",
     "centres_of_mass",
-    "counting_sort",
-    "link_pairs",
+    "link_runs",
+    "original_roots",
     "resolve_roots",
 ]
 
-# Half stencil: the cell itself and the 13 neighbours lexicographically after it, so
-# that every pair of adjacent cells is visited from exactly one side.
-_HALF_STENCIL = np.array(
-    [(0, 0, 0)]
-    + [
-        (dx, dy, dz)
-        for dx in (-1, 0, 1)
-        for dy in (-1, 0, 1)
-        for dz in (-1, 0, 1)
-        if (dx, dy, dz) > (0, 0, 0)
-    ],
+# Neighbour columns of the half stencil on cells of side <= b / sqrt(3): (dx, dy) with
+# the z range of each; cells within two cells can hold friends, and every pair of cells
+# is visited from the lexicographically smaller one.
+_COLUMNS = np.array(
+    [(0, 0, 1)]
+    + [(0, dy, -2) for dy in (1, 2)]
+    + [(dx, dy, -2) for dx in (1, 2) for dy in (-2, -1, 0, 1, 2)],
     dtype=np.int64,
 )
 
@@ -42,14 +38,14 @@ def _find(parent: np.ndarray, i: int) -> int:
 
 
 @njit(cache=True)
-def assign_cells(
+def cell_keys(
     positions: np.ndarray,
     origin: np.ndarray,
     cell_size: np.ndarray,
     n_cells: np.ndarray,
-    cell_of: np.ndarray,
+    keys: np.ndarray,
 ) -> None:
-    """Write the flat cell index of every particle into ``cell_of`` (clamped to the grid)."""
+    """Write the flat cell key ``(ix * ny + iy) * nz + iz`` of every particle (clamped)."""
     for i in range(positions.shape[0]):
         flat = 0
         for d in range(3):
@@ -59,114 +55,137 @@ def assign_cells(
             elif k >= n_cells[d]:
                 k = n_cells[d] - 1
             flat = flat * n_cells[d] + k
-        cell_of[i] = flat
+        keys[i] = flat
 
 
 @njit(cache=True)
-def counting_sort(cell_of: np.ndarray, cell_start: np.ndarray, order: np.ndarray) -> None:
-    """Fill ``cell_start`` (n_cells + 1 offsets) and ``order`` (particles by cell)."""
-    cell_start[:] = 0
-    for i in range(cell_of.shape[0]):
-        cell_start[cell_of[i] + 1] += 1
-    for c in range(cell_start.shape[0] - 1):
-        cell_start[c + 1] += cell_start[c]
-    fill = cell_start[:-1].copy()
-    for i in range(cell_of.shape[0]):
-        c = cell_of[i]
-        order[fill[c]] = i
-        fill[c] += 1
+def _link_runs_once(positions, run_start, r, q, ll2, periodic, box, half, parent) -> None:
+    # Both runs are already single sets: one pair within the linking length merges them.
+    ra = _find(parent, run_start[r])
+    rb = _find(parent, run_start[q])
+    if ra == rb:
+        return
+    for i in range(run_start[r], run_start[r + 1]):
+        xi = positions[i, 0]
+        yi = positions[i, 1]
+        zi = positions[i, 2]
+        for j in range(run_start[q], run_start[q + 1]):
+            dx = xi - positions[j, 0]
+            dy = yi - positions[j, 1]
+            dz = zi - positions[j, 2]
+            if periodic[0]:
+                if dx > half[0]:
+                    dx -= box[0]
+                elif dx < -half[0]:
+                    dx += box[0]
+            if periodic[1]:
+                if dy > half[1]:
+                    dy -= box[1]
+                elif dy < -half[1]:
+                    dy += box[1]
+            if periodic[2]:
+                if dz > half[2]:
+                    dz -= box[2]
+                elif dz < -half[2]:
+                    dz += box[2]
+            if dx * dx + dy * dy + dz * dz <= ll2:
+                if ra < rb:
+                    parent[rb] = ra
+                else:
+                    parent[ra] = rb
+                return
 
 
 @njit(cache=True)
-def link_pairs(
+def _search(keys: np.ndarray, target: int) -> int:
+    lo = 0
+    hi = keys.shape[0]
+    while lo < hi:
+        mid = (lo + hi) >> 1
+        if keys[mid] < target:
+            lo = mid + 1
+        else:
+            hi = mid
+    return lo
+
+
+@njit(cache=True)
+def link_runs(
     positions: np.ndarray,
-    order: np.ndarray,
-    cell_start: np.ndarray,
+    run_start: np.ndarray,
+    run_keys: np.ndarray,
     n_cells: np.ndarray,
     periodic: np.ndarray,
     box: np.ndarray,
     linking_length: float,
     parent: np.ndarray,
 ) -> None:
-    """Union every pair closer than ``linking_length`` into ``parent`` (a union-find forest).
+    """Friends-of-friends union-find over particles sorted by cell (cells <= b / sqrt(3)).
 
-    The cell size must be at least the linking length along every axis. ``parent`` must
-    start as ``arange(n)``; roots stay the smallest index of their set.
+    ``positions`` are sorted by cell key; run ``r`` (particles ``run_start[r]`` to
+    ``run_start[r + 1]``) is the content of the cell with key ``run_keys[r]``
+    (increasing). Particles sharing a cell are friends by construction; two cells are
+    merged at their first pair within the linking length, and skipped when already one
+    set, so dense regions cost about one test per pair of neighbouring cells.
+    ``parent`` must start as ``arange(n)``; roots stay the smallest index of their set.
+    ``box`` is the period along periodic axes.
     """
+    n_runs = run_keys.shape[0]
     nx, ny, nz = n_cells[0], n_cells[1], n_cells[2]
     ll2 = linking_length * linking_length
-    half = box * 0.5
-    visited = np.empty(_HALF_STENCIL.shape[0], dtype=np.int64)
-    for cx in range(nx):
-        for cy in range(ny):
-            for cz in range(nz):
-                cell = (cx * ny + cy) * nz + cz
-                s0 = cell_start[cell]
-                s1 = cell_start[cell + 1]
-                if s0 == s1:
+    half = 0.5 * box
+    for r in range(n_runs):
+        first = run_start[r]
+        for a in range(first + 1, run_start[r + 1]):
+            parent[a] = first
+    pointers = np.zeros(_COLUMNS.shape[0], dtype=np.int64)
+    for r in range(n_runs):
+        key = run_keys[r]
+        iz = key % nz
+        iy = (key // nz) % ny
+        ix = key // (nz * ny)
+        for c in range(_COLUMNS.shape[0]):
+            tx = ix + _COLUMNS[c, 0]
+            ty = iy + _COLUMNS[c, 1]
+            z_lo = iz + _COLUMNS[c, 2]
+            z_hi = iz + 2
+            inside = True
+            if tx >= nx:
+                if not periodic[0]:
                     continue
-                n_visited = 0
-                for s in range(_HALF_STENCIL.shape[0]):
-                    ix = cx + _HALF_STENCIL[s, 0]
-                    iy = cy + _HALF_STENCIL[s, 1]
-                    iz = cz + _HALF_STENCIL[s, 2]
-                    if ix < 0 or ix >= nx:
-                        if not periodic[0]:
-                            continue
-                        ix = (ix + nx) % nx
-                    if iy < 0 or iy >= ny:
-                        if not periodic[1]:
-                            continue
-                        iy = (iy + ny) % ny
-                    if iz < 0 or iz >= nz:
+                tx -= nx
+                inside = False
+            if ty < 0 or ty >= ny:
+                if not periodic[1]:
+                    continue
+                ty = (ty + ny) % ny
+                inside = False
+            if z_lo < 0 or z_hi >= nz:
+                inside = False
+            column = (tx * ny + ty) * nz
+            if inside:
+                # Targets grow with r: each column's pointer only moves forward.
+                p = pointers[c]
+                target = column + z_lo
+                while p < n_runs and run_keys[p] < target:
+                    p += 1
+                pointers[c] = p
+                target = column + z_hi
+                while p < n_runs and run_keys[p] <= target:
+                    _link_runs_once(positions, run_start, r, p, ll2, periodic, box, half,
+                                    parent)
+                    p += 1
+            else:
+                for z in range(z_lo, z_hi + 1):
+                    tz = z
+                    if tz < 0 or tz >= nz:
                         if not periodic[2]:
                             continue
-                        iz = (iz + nz) % nz
-                    other = (ix * ny + iy) * nz + iz
-                    # Grids of one or two cells per axis wrap onto the same neighbour.
-                    seen = False
-                    for v in range(n_visited):
-                        if visited[v] == other:
-                            seen = True
-                    if seen:
-                        continue
-                    visited[n_visited] = other
-                    n_visited += 1
-                    t0 = cell_start[other]
-                    t1 = cell_start[other + 1]
-                    for a in range(s0, s1):
-                        i = order[a]
-                        xi = positions[i, 0]
-                        yi = positions[i, 1]
-                        zi = positions[i, 2]
-                        start = a + 1 if other == cell else t0
-                        for b in range(start, t1):
-                            j = order[b]
-                            dx = xi - positions[j, 0]
-                            dy = yi - positions[j, 1]
-                            dz = zi - positions[j, 2]
-                            if periodic[0]:
-                                if dx > half[0]:
-                                    dx -= box[0]
-                                elif dx < -half[0]:
-                                    dx += box[0]
-                            if periodic[1]:
-                                if dy > half[1]:
-                                    dy -= box[1]
-                                elif dy < -half[1]:
-                                    dy += box[1]
-                            if periodic[2]:
-                                if dz > half[2]:
-                                    dz -= box[2]
-                                elif dz < -half[2]:
-                                    dz += box[2]
-                            if dx * dx + dy * dy + dz * dz <= ll2:
-                                ri = _find(parent, i)
-                                rj = _find(parent, j)
-                                if ri < rj:
-                                    parent[rj] = ri
-                                elif rj < ri:
-                                    parent[ri] = rj
+                        tz = (tz + nz) % nz
+                    p = _search(run_keys, column + tz)
+                    if p < n_runs and run_keys[p] == column + tz and p != r:
+                        _link_runs_once(positions, run_start, r, p, ll2, periodic, box,
+                                        half, parent)
 
 
 @njit(cache=True)
@@ -214,3 +233,20 @@ def centres_of_mass(
                     delta += box
             weighted_offsets[g, d] += m * delta
         mass_sums[g] += m
+
+
+@njit(cache=True)
+def original_roots(sorted_roots: np.ndarray, order: np.ndarray, roots: np.ndarray) -> None:
+    """Map roots found on cell-sorted particles back to the smallest original index.
+
+    ``sorted_roots[a]`` is the set of sorted particle ``a`` (``order[a]`` in the input);
+    ``roots[order[a]]`` receives the smallest original index in that set.
+    """
+    n = order.shape[0]
+    smallest = np.full(n, n, dtype=np.int64)
+    for a in range(n):
+        r = sorted_roots[a]
+        if order[a] < smallest[r]:
+            smallest[r] = order[a]
+    for a in range(n):
+        roots[order[a]] = smallest[sorted_roots[a]]

@@ -8,37 +8,43 @@ from analysis import _fof
 
 __all__ = ["cell_grid", "link_in_core", "rank_groups"]
 
-# Cells per particle at most: finer grids cost memory (one offset per cell), coarser
-# ones cost pair tests in dense regions.
-_CELLS_PER_PARTICLE = 2.0
+# Cells a little smaller than b / sqrt(3): any two particles sharing one are friends.
+_CELL_FRACTION = (1.0 - 1e-9) / np.sqrt(3.0)
+_MAX_CELLS = 2**62
 
 
-def cell_grid(
-    extent: np.ndarray, linking_length: float, n_particles: int
-) -> tuple[np.ndarray, np.ndarray]:
-    """Choose cells of at least the linking length, at most ~2 per particle.
+def cell_grid(extent: np.ndarray, linking_length: float) -> tuple[np.ndarray, np.ndarray]:
+    """Cells of side at most ``linking_length / sqrt(3)`` tiling the region.
 
     Parameters
     ----------
     extent : numpy.ndarray
-        Side lengths of the region, shape (3,), position units.
+        Side lengths of the region (the period along periodic axes), shape (3,).
     linking_length : float
         Absolute linking length, position units.
-    n_particles : int
-        Number of particles in the region.
 
     Returns
     -------
     n_cells : numpy.ndarray
         Cells per axis, shape (3,), int64.
     cell_size : numpy.ndarray
-        Cell side per axis, shape (3,), float64, each >= ``linking_length``.
+        Cell side per axis, shape (3,), float64.
+
+    Raises
+    ------
+    ValueError
+        When the cell keys would overflow 62 bits (a linking length tiny against the
+        region).
     """
-    padded = np.maximum(np.asarray(extent, dtype=np.float64), linking_length)
-    volume = float(np.prod(padded))
-    side = max(linking_length, (volume / max(_CELLS_PER_PARTICLE * n_particles, 1.0)) ** (1 / 3))
-    n_cells = np.maximum(np.floor(padded / side), 1).astype(np.int64)
-    cell_size = np.maximum(padded / n_cells, linking_length)
+    side = linking_length * _CELL_FRACTION
+    extent = np.asarray(extent, dtype=np.float64)
+    n_cells = np.maximum(np.ceil(extent / side), 1).astype(np.int64)
+    if float(np.prod(n_cells.astype(np.float64))) >= _MAX_CELLS:
+        raise ValueError(
+            f"linking length {linking_length:g} is too small for a region of {extent}: "
+            "the cell grid would exceed 2^62 cells"
+        )
+    cell_size = np.where(extent > 0, extent / n_cells, side)
     return n_cells, cell_size
 
 
@@ -69,27 +75,27 @@ def link_in_core(
         Shape (n,), int64: for each particle the smallest index of its set.
     """
     n = positions.shape[0]
-    n_cells, cell_size = cell_grid(extent, linking_length, n)
-    cell_of = np.empty(n, dtype=np.int64)
-    _fof.assign_cells(positions, origin.astype(np.float64), cell_size, n_cells, cell_of)
-    cell_start = np.empty(int(np.prod(n_cells)) + 1, dtype=np.int64)
-    order = np.empty(n, dtype=np.int64)
-    _fof.counting_sort(cell_of, cell_start, order)
-    del cell_of
+    n_cells, cell_size = cell_grid(extent, linking_length)
+    keys = np.empty(n, dtype=np.int64)
+    _fof.cell_keys(positions, np.asarray(origin, dtype=np.float64), cell_size, n_cells, keys)
+    order = np.argsort(keys, kind="stable")
+    keys = keys[order]
+    run_start = np.concatenate([[0], np.flatnonzero(np.diff(keys)) + 1, [n]]).astype(np.int64)
+    run_keys = keys[run_start[:-1]]
+    del keys
+    # Sorted positions keep each cell's particles together in memory.
+    sorted_positions = np.ascontiguousarray(positions[order])
     parent = np.arange(n, dtype=np.int64)
-    _fof.link_pairs(
-        positions,
-        order,
-        cell_start,
-        n_cells,
-        periodic.astype(np.bool_),
-        np.asarray(extent, dtype=np.float64),
-        float(linking_length),
-        parent,
+    _fof.link_runs(
+        sorted_positions, run_start, run_keys, n_cells, np.asarray(periodic, dtype=np.bool_),
+        np.asarray(extent, dtype=np.float64), float(linking_length), parent,
     )
-    del order, cell_start
+    del sorted_positions, run_start, run_keys
+    sorted_roots = np.empty(n, dtype=np.int64)
+    _fof.resolve_roots(parent, sorted_roots)
+    del parent
     roots = np.empty(n, dtype=np.int64)
-    _fof.resolve_roots(parent, roots)
+    _fof.original_roots(sorted_roots, order, roots)
     return roots
 
 
