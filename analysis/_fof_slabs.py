@@ -50,49 +50,35 @@ def _resolve(parent: np.ndarray) -> None:
         parent[i] = _find(parent, i)
 
 
-class _Labels:
-    """Per-particle int64 labels in memory or as an ``ooc.ManagedArray``."""
+class _Store:
+    """Arrays kept between passes: numpy in memory, ``ooc.ManagedArray`` out of core."""
 
-    def __init__(self, n: int, in_memory: bool, manager: Any, block_rows: int) -> None:
-        self.n = n
-        if in_memory:
-            self.array: Any = np.full(n, -1, dtype=np.int64)
-        else:
-            import ooc
+    def __init__(self, in_memory: bool, manager: Any, block_rows: int) -> None:
+        self.in_memory = in_memory
+        self.manager = manager
+        self.block_rows = block_rows
 
-            self.array = ooc.ManagedArray(
-                (n,), np.int64, fill=-1, manager=manager, block_rows=block_rows
-            )
+    def keep(self, array: np.ndarray) -> Any:
+        """Hand over an array; out of core it may go to swap until read again."""
+        if self.in_memory or array.shape[0] == 0:
+            return array
+        import ooc
 
-    def _blocks(self, const: bool):
-        if isinstance(self.array, np.ndarray):
-            yield 0, self.n, self.array
-        else:
-            yield from self.array.iter_blocks(const=const)
+        return ooc.ManagedArray.from_numpy(array, block_rows=self.block_rows,
+                                           manager=self.manager)
 
-    def scatter(self, indices: np.ndarray, values: np.ndarray) -> None:
-        """Write ``values`` at increasing ``indices``."""
-        for start, stop, block in self._blocks(const=False):
-            lo, hi = np.searchsorted(indices, [start, stop])
-            if hi > lo:
-                block[indices[lo:hi] - start] = values[lo:hi]
+    def output(self, n: int) -> Any:
+        """The per-particle group numbers, all -1 to start with."""
+        if self.in_memory:
+            return np.full(n, -1, dtype=np.int64)
+        import ooc
 
-    def gather(self, indices: np.ndarray) -> np.ndarray:
-        """Labels at ``indices`` (any order)."""
-        order = np.argsort(indices, kind="stable")
-        sorted_indices = indices[order]
-        out = np.empty(indices.shape[0], dtype=np.int64)
-        for start, stop, block in self._blocks(const=True):
-            lo, hi = np.searchsorted(sorted_indices, [start, stop])
-            if hi > lo:
-                out[order[lo:hi]] = block[sorted_indices[lo:hi] - start]
-        return out
+        return ooc.ManagedArray((n,), np.int64, fill=-1, manager=self.manager,
+                                block_rows=self.block_rows)
 
-    def remap(self, old: np.ndarray, new: np.ndarray) -> None:
-        """Replace every non-negative label ``old[k]`` (sorted) by ``new[k]``."""
-        for _start, _stop, block in self._blocks(const=False):
-            valid = block >= 0
-            block[valid] = new[np.searchsorted(old, block[valid])]
+
+def _whole(array: Any) -> np.ndarray:
+    return array if isinstance(array, np.ndarray) else np.asarray(array[0 : array.shape[0]])
 
 
 def _scan_x(positions: Any, n: int, block_rows: int, box: float | None):
@@ -193,11 +179,15 @@ def fof_slabs(
         raise ValueError(f"linking length {absolute:g} must be below half the box size {box:g}")
     bounds = _slab_bounds(edges, counts, n_slabs, 2.5 * absolute)
     budget = _memory_budget(manager)
-    labels = _Labels(n, budget is None or 8 * n <= 0.25 * budget, manager, block_rows)
+    # Kept members cost 16 bytes each between passes; out of core beyond a quarter budget.
+    store = _Store(budget is None or 16 * n <= 0.25 * budget, manager, block_rows)
+    output_bounds = np.append(np.arange(0, n, block_rows, dtype=np.int64), n)
 
     periodic = np.array([False, box is not None, box is not None])
     slab_labels, slab_counts, slab_first = [], [], []
-    ghost_particles, ghost_labels = [], []
+    kept_index, kept_label, kept_cuts = [], [], []
+    ghost_particles, ghost_labels, ghost_owners = [], [], []
+
     next_label = 0
     n_bounds = bounds.shape[0] - 1
     for k in range(n_bounds):
@@ -209,6 +199,9 @@ def fof_slabs(
             0.0 if single else absolute, box,
         )
         if slab_pos.shape[0] == 0:
+            kept_index.append(np.zeros(0, np.int64))
+            kept_label.append(np.zeros(0, np.int64))
+            kept_cuts.append(np.zeros(output_bounds.shape[0], np.int64))
             continue
         origin = slab_pos.min(axis=0)
         extent = slab_pos.max(axis=0) - origin
@@ -219,6 +212,8 @@ def fof_slabs(
             if single:
                 origin[0], extent[0], axes[0] = 0.0, box, True
         roots = link_in_core(slab_pos, absolute, origin, extent, axes)
+        # Slabs are at least 2.5 linking lengths wide: ghosts come from the neighbours.
+        owner = np.where(slab_pos[:, 0] < x0, k - 1, k + 1) % n_bounds
         del slab_pos
         core_count = np.bincount(roots[slab_core], minlength=roots.shape[0])
         ghost_count = np.bincount(roots[~slab_core], minlength=roots.shape[0])
@@ -227,29 +222,35 @@ def fof_slabs(
         label_of_root = np.full(roots.shape[0], -1, dtype=np.int64)
         label_of_root[kept_roots] = next_label + np.arange(kept_roots.shape[0])
         particle_labels = label_of_root[roots]
-        core_where = np.nonzero(slab_core)[0]
-        labels.scatter(slab_index[core_where], particle_labels[core_where])
+        core_kept = np.nonzero(slab_core & (particle_labels >= 0))[0]
         first = np.full(roots.shape[0], np.iinfo(np.int64).max, dtype=np.int64)
-        np.minimum.at(first, roots[core_where], slab_index[core_where])
+        np.minimum.at(first, roots[core_kept], slab_index[core_kept])
         slab_labels.append(label_of_root[kept_roots])
         slab_counts.append(core_count[kept_roots])
         slab_first.append(first[kept_roots])
+        # Gathered in increasing particle order: the kept indices are sorted.
+        indices = slab_index[core_kept]
+        kept_cuts.append(np.searchsorted(indices, output_bounds))
+        kept_index.append(store.keep(indices))
+        kept_label.append(store.keep(particle_labels[core_kept]))
         ghosts = np.nonzero(~slab_core & (particle_labels >= 0))[0]
         ghost_particles.append(slab_index[ghosts])
         ghost_labels.append(particle_labels[ghosts])
+        ghost_owners.append(owner[ghosts])
         next_label += kept_roots.shape[0]
-        del roots, label_of_root, particle_labels, core_count, ghost_count
+        del roots, label_of_root, particle_labels, core_count, ghost_count, indices
 
     provisional = np.concatenate(slab_labels) if slab_labels else np.zeros(0, np.int64)
     members = np.concatenate(slab_counts) if slab_counts else np.zeros(0, np.int64)
     first_members = np.concatenate(slab_first) if slab_first else np.zeros(0, np.int64)
-    # Labels are handed out in increasing order, slab after slab: provisional is sorted.
+    # Labels are handed out as 0, 1, 2, ... slab after slab: a label is its own index.
     parent = np.arange(provisional.shape[0], dtype=np.int64)
     if ghost_particles:
         here = np.concatenate(ghost_labels)
-        there = labels.gather(np.concatenate(ghost_particles))
-        if np.any(there < 0):
-            raise RuntimeError("a ghost particle has no label in its own slab")
+        there = _labels_in_owner_slabs(
+            np.concatenate(ghost_particles), np.concatenate(ghost_owners), kept_index,
+            kept_label,
+        )
         _union_edges(parent, here, there)
     _resolve(parent)
     sizes = np.bincount(parent, weights=members, minlength=parent.shape[0]).astype(np.int64)
@@ -258,16 +259,56 @@ def fof_slabs(
     roots_only = np.nonzero(parent == np.arange(parent.shape[0]))[0]
     numbers = np.full(parent.shape[0], -1, dtype=np.int64)
     numbers[roots_only] = rank_groups(sizes[roots_only], firsts[roots_only], min_members)
-    labels.remap(provisional, numbers[parent])
+    final = numbers[parent]
     n_groups = int(numbers.max()) + 1 if numbers.shape[0] else 0
+
+    group_ids = store.output(n)
+    _fill_output(group_ids, output_bounds, kept_index, kept_label, kept_cuts, final)
 
     def blocks():
         for start in range(0, n, block_rows):
             stop = min(start + block_rows, n)
-            yield start, stop, labels.array[start:stop], positions[start:stop]
+            yield start, stop, group_ids[start:stop], positions[start:stop]
 
     lengths, group_masses, centres = _group_sums(blocks(), masses, n_groups, box)
     return FoFCatalogue(
-        labels.array, lengths, group_masses, centres, absolute, min_members, box,
-        n_bounds,
+        group_ids, lengths, group_masses, centres, absolute, min_members, box, n_bounds,
     )
+
+
+def _labels_in_owner_slabs(
+    ghosts: np.ndarray, owners: np.ndarray, kept_index: list[Any], kept_label: list[Any]
+) -> np.ndarray:
+    """Provisional label of every ghost particle in the slab where it is a core particle."""
+    labels = np.full(ghosts.shape[0], -1, dtype=np.int64)
+    for slab, (indices, values) in enumerate(zip(kept_index, kept_label, strict=True)):
+        mine = np.nonzero(owners == slab)[0]
+        if indices.shape[0] == 0 or mine.shape[0] == 0:
+            continue
+        indices = _whole(indices)
+        wanted = ghosts[mine]
+        where = np.minimum(np.searchsorted(indices, wanted), indices.shape[0] - 1)
+        found = indices[where] == wanted
+        labels[mine[found]] = _whole(values)[where[found]]
+    if np.any(labels < 0):
+        raise RuntimeError("a ghost particle linked in one slab has no label in its own")
+    return labels
+
+
+def _fill_output(
+    group_ids: Any, bounds: np.ndarray, kept_index: list[Any], kept_label: list[Any],
+    kept_cuts: list[np.ndarray], final: np.ndarray,
+) -> None:
+    """Write final group numbers block by block; each slab's list is read once, in order."""
+    if isinstance(group_ids, np.ndarray):
+        blocks = [(0, group_ids.shape[0], group_ids)]
+        whole = True
+    else:
+        blocks = group_ids.iter_blocks(const=False)
+        whole = False
+    for b, (start, stop, block) in enumerate(blocks):
+        for indices, values, cuts in zip(kept_index, kept_label, kept_cuts, strict=True):
+            lo, hi = (cuts[0], cuts[-1]) if whole else (cuts[b], cuts[b + 1])
+            if hi > lo:
+                block[np.asarray(indices[lo:hi]) - start] = final[np.asarray(values[lo:hi])]
+        del stop

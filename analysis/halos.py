@@ -43,9 +43,9 @@ __all__ = [
     "spherical_overdensity",
 ]
 
-# Working memory of the in-memory finder per particle: float64 positions, parent, roots,
-# cell index and order (int64), cell offsets (~2 per particle) and the group numbers.
-_BYTES_PER_PARTICLE = 24 + 8 * 4 + 16 + 8
+# Working memory of the in-memory finder per particle: float64 positions and their
+# cell-sorted copy, cell keys, order, parent, roots and run offsets (int64), group numbers.
+_BYTES_PER_PARTICLE = 24 * 2 + 8 * 8 + 8
 _DEFAULT_BLOCK_ROWS = 1 << 20
 
 
