@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
@@ -52,7 +53,7 @@ class Block:
     """State of one managed block; ring links belong to the cyclic strategy."""
 
     __slots__ = (
-        "data", "dirty", "dtype", "extents", "nbytes", "next", "okey", "origin", "pins",
+        "data", "dirty", "dtype", "extents", "hot", "nbytes", "next", "okey", "origin", "pins",
         "preemptive", "prev", "ro", "seg", "shape", "state",
     )  # fmt: skip
 
@@ -60,7 +61,7 @@ class Block:
                  okey: Any = None) -> None:
         self.shape = shape
         self.dtype = dtype
-        self.nbytes = int(np.prod(shape, dtype=np.int64)) * dtype.itemsize
+        self.nbytes = math.prod(shape) * dtype.itemsize
         self.data: np.ndarray | None = None
         self.ro: np.ndarray | None = None  # read-only view, made on the first const pin
         self.pins = 0
@@ -73,3 +74,4 @@ class Block:
         self.prev: Block | None = None
         self.next: Block | None = None
         self.seg = False  # in the ring's resident segment
+        self.hot = False  # the ring's active block (the pin fast path needs no ring move)

@@ -36,6 +36,7 @@ class Counters:
     bytes_written: int = 0
     source_bytes_read: int = 0
     blocks: int = 0
+    materialized: int = 0
     waits: int = 0
 
     def as_dict(self) -> dict[str, int]:
@@ -75,7 +76,9 @@ class TraceRecorder:
         if not force and t - self._last < self._spacing:
             return
         self._last = t
-        self._rows.append((t, *(getattr(c, name) for name in _TRACE_FIELDS)))
+        self._rows.append((t, c.resident_bytes, c.swapped_bytes, c.pending_in_bytes,
+                           c.pending_out_bytes, c.preemptive_bytes, c.swap_ins, c.swap_outs,
+                           c.bytes_read, c.bytes_written))
         if len(self._rows) >= self._max:
             self._rows = self._rows[::2]
             self._spacing = max(2 * self._spacing, 1e-6)

@@ -125,8 +125,7 @@ class ManagedArray:
                   manager=manager)
         for i, p in enumerate(out._blocks):
             start, stop = out.block_bounds(i)
-            with AdhereTo(p) as a:
-                a[...] = array[start:stop]
+            out.manager._adopt(p._b, array[start:stop])  # one copy, no zero fill first
         return out
 
     @classmethod

@@ -209,10 +209,27 @@ class MemoryManager:
         with self._lock:
             if self.closed:
                 raise OOCError("the memory manager is closed")
-            self._reap()
+            if self._graveyard:
+                self._reap()
             self._ring.add_absent(b)
             self._c.blocks += 1
         return b
+
+    def _adopt(self, b: Block, array: np.ndarray) -> None:
+        """Give a new block a copy of ``array`` as its resident content."""
+        with self._lock:
+            self._reserve(b.nbytes)
+            try:
+                data = np.array(array, dtype=b.dtype, order="C", copy=True)
+            except BaseException:
+                self._unreserve(b.nbytes)
+                raise
+            b.data = data
+            b.state = RESIDENT
+            b.dirty = True
+            b.origin = None
+            self._ring.access(b)
+            self._c.materialized += 1
 
     def _free(self, b: Block, wait: bool = True) -> bool:
         """Forget a block (lock held by caller). Returns False if it must be retried later."""
@@ -309,15 +326,30 @@ class MemoryManager:
                     self._wait()
                     continue
                 n = b.nbytes
+                if not _stored(b):
+                    # Never written and no source: materialise the fill here, no I/O.
+                    self._ring.access(b)
+                    self._reserve(n)
+                    if b.state != ABSENT:
+                        self._unreserve(n)
+                        continue
+                    try:
+                        b.data = (b.origin or ZEROS).load(b.okey, b.shape, b.dtype)
+                    except BaseException:
+                        self._unreserve(n)
+                        raise
+                    b.ro = None
+                    b.state = RESIDENT
+                    c.materialized += 1
+                    return self._pin_resident(b, const)
                 if not counted:
                     counted = True
-                    if _stored(b):
-                        c.misses += 1
-                        in_order = b is self._ring.active.next
-                        decay = self._pre.on_miss(self.limit, c.swapped_bytes,
-                                                  c.preemptive_bytes, n, in_order)
-                        if decay:
-                            self._decay(decay)
+                    c.misses += 1
+                    in_order = b is self._ring.active.next
+                    decay = self._pre.on_miss(self.limit, c.swapped_bytes,
+                                              c.preemptive_bytes, n, in_order)
+                    if decay:
+                        self._decay(decay)
                     self._ring.access(b)
                 self._reserve(n)
                 if b.state != ABSENT:  # someone else started loading it while we waited
@@ -399,7 +431,8 @@ class MemoryManager:
         c = self._c
         limit = self.limit
         while True:
-            self._reap()
+            if self._graveyard:
+                self._reap()
             if self._io_error is not None:
                 error, self._io_error = self._io_error, None
                 raise error
@@ -523,10 +556,13 @@ class MemoryManager:
         for b in list(self._preemptive):
             if gone >= nbytes:
                 break
+            self._c.decays += 1
+            self._c.decayed_bytes += b.nbytes
             if b.state == RESIDENT:
-                self._c.decays += 1
-                self._c.decayed_bytes += b.nbytes
                 gone += self._swap_out(b)
+            else:  # still loading: dropped when its read completes
+                self._unmark_preemptive(b)
+                gone += b.nbytes
         self._record()
 
     def _pump(self) -> None:
@@ -570,7 +606,7 @@ class MemoryManager:
         with self._lock:
             c = self._c
             c.pending_in_bytes -= b.nbytes
-            if error or self.closed:
+            if error or self.closed or not b.preemptive:  # failed, closed or decayed
                 b.state = ABSENT if not self.closed else FREED
                 if b.preemptive:
                     self._unmark_preemptive(b)
@@ -604,7 +640,7 @@ class ManagedPtr:
         Default :func:`ooc.get_manager`.
     """
 
-    __slots__ = ("__weakref__", "_b", "_m")
+    __slots__ = ("__weakref__", "_b", "_lock", "_m")
 
     def __init__(self, shape: int | Iterable[int], dtype: Any = np.float64, fill: Any = None,
                  manager: MemoryManager | None = None, *, _origin: Origin | None = None,
@@ -625,7 +661,24 @@ class ManagedPtr:
                     raise TypeError(f"fill={fill!r} does not fit dtype {dtype}") from error
                 _origin = FillOrigin(fill)
         self._m = m
+        self._lock = m._lock
         self._b = m._new_block(shape, dtype, _origin, _okey)
+
+    @classmethod
+    def from_numpy(cls, array: Any, manager: MemoryManager | None = None) -> ManagedPtr:
+        """A new block holding a copy of ``array`` (one copy, no zero fill first).
+
+        Parameters
+        ----------
+        array : array_like
+            The content; its shape and dtype become the block's.
+        manager : MemoryManager, optional
+            Default :func:`ooc.get_manager`.
+        """
+        array = np.asarray(array)
+        p = cls(array.shape, array.dtype, manager=manager, _origin=_UNSET)
+        p._m._adopt(p._b, array)
+        return p
 
     @property
     def shape(self) -> tuple[int, ...]:
@@ -688,32 +741,60 @@ class AdhereTo:
         statement yields this object and the block is loaded by :meth:`get`.
     """
 
-    __slots__ = ("_a", "_b", "_const", "_load", "_m", "_ptr")
+    __slots__ = ("_a", "_const", "_load", "_ptr")
 
     def __init__(self, ptr: ManagedPtr, const: bool = False, load: bool = True) -> None:
         self._ptr = ptr
-        self._b = ptr._b
-        self._m = ptr._m
         self._const = const
         self._load = load
         self._a: np.ndarray | None = None
 
     def __enter__(self) -> Any:
-        if self._load:
-            self._a = self._m._pin(self._b, self._const)
-            return self._a
-        return self
+        if not self._load:
+            return self
+        # Hot path, inlined: the block is resident and already the ring's active block.
+        # acquire/release rather than ``with``: measurably cheaper, and nothing between
+        # them can raise.
+        ptr = self._ptr
+        b = ptr._b
+        lock = ptr._lock
+        lock.acquire()
+        if b.state == RESIDENT and b.hot:
+            if self._const:
+                a = b.ro
+                if a is not None:
+                    b.pins += 1
+                    lock.release()
+                    self._a = a
+                    return a
+            else:
+                b.pins += 1
+                b.dirty = True
+                a = b.data
+                lock.release()
+                self._a = a
+                return a
+        lock.release()
+        a = self._a = ptr._m._pin(b, self._const)
+        return a
 
     def get(self) -> np.ndarray:
         """Return the pinned array, loading the block first if needed."""
         if self._a is None:
-            self._a = self._m._pin(self._b, self._const)
+            self._a = self._ptr._m._pin(self._ptr._b, self._const)
         return self._a
 
-    def __exit__(self, *exc: object) -> None:
+    def __exit__(self, exc_type: object, exc: object, tb: object) -> None:
         if self._a is not None:
             self._a = None
-            self._m._unpin(self._b)
+            ptr = self._ptr
+            b = ptr._b
+            lock = ptr._lock
+            lock.acquire()
+            b.pins -= 1
+            if not b.pins and ptr._m._waiters:
+                ptr._m._cond.notify_all()
+            lock.release()
 
 
 adhere_to = AdhereTo
@@ -774,6 +855,15 @@ class ingredients:
             m._unpin(self._pinned.pop())
 
 
+class _Unset(FillOrigin):
+    """Origin of a block whose content is given right after it is made (zeros until)."""
+
+    __slots__ = ()
+
+
+_UNSET = _Unset()
+
+
 def _stored(b: Block) -> bool:
     """Whether loading ``b`` means I/O (a swap copy or a source), not just a fill."""
     return b.extents is not None or (b.origin is not None
@@ -781,6 +871,8 @@ def _stored(b: Block) -> bool:
 
 
 def _check_shape(shape: int | Iterable[int]) -> tuple[int, ...]:
+    if type(shape) is tuple and all(type(s) is int and s >= 0 for s in shape):
+        return shape
     if isinstance(shape, (int, np.integer)):
         shape = (int(shape),)
     try:

@@ -59,12 +59,18 @@ class CyclicStrategy:
         where.next.prev = b  # type: ignore[union-attr]
         where.next = b
 
+    def _set_active(self, b: Block) -> None:
+        # ``hot`` mirrors "is the active block", so a pin can test it without the ring.
+        self.active.hot = False
+        b.hot = True
+        self.active = b
+
     # -- events ----------------------------------------------------------------------------
     def add_resident(self, b: Block) -> None:
         """A new block that is in memory: it becomes the active one."""
         self._insert_after(self.active, b)
         b.seg = True
-        self.active = b
+        self._set_active(b)
         self.size += 1
 
     def add_absent(self, b: Block) -> None:
@@ -96,14 +102,14 @@ class CyclicStrategy:
             first.prev = last  # type: ignore[union-attr]
             active.next = b
         b.seg = True
-        self.active = b
+        self._set_active(b)
 
     def leave_segment(self, b: Block) -> None:
         """``b`` is swapped out or dropped: it moves to the far end of the ahead region."""
         if not b.seg:
             return
         if b is self.active:
-            self.active = b.prev  # type: ignore[assignment]
+            self._set_active(b.prev)  # type: ignore[arg-type]
         self._unlink(b)
         self._insert_after(self._s.prev, b)  # type: ignore[arg-type]
         b.seg = False
@@ -111,7 +117,7 @@ class CyclicStrategy:
     def remove(self, b: Block) -> None:
         """``b`` is freed."""
         if b is self.active:
-            self.active = b.prev  # type: ignore[assignment]
+            self._set_active(b.prev)  # type: ignore[arg-type]
         self._unlink(b)
         b.prev = b.next = None
         b.seg = False

@@ -133,25 +133,27 @@ def _scan(a, start=0, stop=None):
 def test_sequential_scan_hits_and_decay_after_switch(make_manager):
     m = make_manager("1MiB")  # preemptive budget ~100 KiB = 6 blocks of 16 KiB
     rng = np.random.default_rng(0)
-    a = ooc.ManagedArray.from_numpy(rng.random(1 << 19), block_bytes="16KiB", manager=m)
-    b = ooc.ManagedArray.from_numpy(rng.random(1 << 19), block_bytes="16KiB", manager=m)
+    a, _b, c = (ooc.ManagedArray.from_numpy(rng.random(1 << 19), block_bytes="16KiB",
+                                           manager=m) for _ in range(3))
     assert a.nbytes == 4 * m.limit and a.n_blocks == 256
     m.reset_counters()
     _scan(a)
     s = m.stats()
     assert s["misses"] + s["preemptive_hits"] >= 250
     assert s["hit_ratio"] >= 0.9, s
-    # Half a scan of a, then the access moves to b: the blocks loaded ahead in a are stale.
+    # Half a scan of a, then the access moves to c (the ring predicts the rest of a, then
+    # b): the blocks loaded ahead are stale and must decay to make room for c's.
     _scan(a, 0, 128)
     m.reset_counters()
-    _scan(b, 0, 64)
+    _scan(c, 0, 64)
     s = m.stats()
     assert s["decays"] > 0, s
     m.reset_counters()
-    _scan(b, 64)
+    _scan(c, 64)
     s = m.stats()
     assert s["hit_ratio"] >= 0.9, s  # recovered
     assert s["peak_resident_bytes"] <= m.limit
+    np.testing.assert_array_equal(c[::1000], c.to_numpy()[::1000])
 
 
 def test_random_access_does_not_churn_the_budget(make_manager):
