@@ -1,17 +1,51 @@
 """A compact matrix-free implicit solver for SPH (anisotropic) thermal conduction.
 
 Modules: :mod:`solver.neighbours` (cell-list neighbour search, CSR lists),
-:mod:`solver.sph` (gather densities and Gadget smoothing lengths).
+:mod:`solver.sph` (gather densities and Gadget smoothing lengths),
+:mod:`solver.conduction` (the implicit conduction step of seed ch. VIII as a
+matrix-free linear operator), :mod:`solver.krylov` (CG and BiCGStab) and
+:mod:`solver.problems` (the temperature-step test problem).
 """
 
+from solver.conduction import (
+    MODES,
+    ConductionOperator,
+    ConductionStep,
+    SpitzerConductivity,
+    conduct,
+    conduct_snapshot,
+    conduction_operator,
+    conduction_tensors,
+    implicit_step,
+)
+from solver.krylov import SOLVERS, ConvergenceError, SolveResult, bicgstab, cg, solve
 from solver.neighbours import CellGrid, check_box_size, neighbour_lists
+from solver.problems import TemperatureStep, temperature_step, temperature_step_solution
 from solver.sph import kernel_neighbour_numbers, smoothing_lengths, sph_density
 
 __all__ = [
+    "MODES",
+    "SOLVERS",
     "CellGrid",
+    "ConductionOperator",
+    "ConductionStep",
+    "ConvergenceError",
+    "SolveResult",
+    "SpitzerConductivity",
+    "TemperatureStep",
+    "bicgstab",
+    "cg",
     "check_box_size",
+    "conduct",
+    "conduct_snapshot",
+    "conduction_operator",
+    "conduction_tensors",
+    "implicit_step",
     "kernel_neighbour_numbers",
     "neighbour_lists",
     "smoothing_lengths",
+    "solve",
     "sph_density",
+    "temperature_step",
+    "temperature_step_solution",
 ]

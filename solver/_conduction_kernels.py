@@ -1,0 +1,208 @@
+"""Compiled pair loops of the implicit conduction operator (eq. VIII-47/48 of the seed).
+
+The pair coefficient, symmetric in i and j,
+
+    K_ij = -dt V_i V_j (x^T (A_i + A_j) x / |x|^2) F_ij,   V = m / rho,
+    F_ij = (dw(r / H_i) / H_i^4 + dw(r / H_j) / H_j^4) / (2 r),
+
+(``x = x_i - x_j``, ``grad_i W_ij = F_ij x`` with the kernel gradient averaged over both
+supports so that K_ij = K_ji exactly) is recomputed from positions on every use: the
+matrix is never stored. ``A`` holds the six independent components of each particle's
+(tilde) conduction tensor divided by c_v, in the order xx, yy, zz, xy, xz, yz.
+
+The loops work on one block of the neighbour index array at a time (entries
+``[block_start, block_start + block.size)``), so the index array may live in
+out-of-core blocks whose boundaries split rows.
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+ACTION_APPLY = 0  # out[i] += sum_j K_ij (x_i - x_j)
+ACTION_DIAGONAL = 1  # out[i] += sum_j K_ij
+ACTION_BACKWARD = 2  # out[i] += sum_j min(K_ij, 0) |x_i - x_j|: flux from cold to hot
+ACTION_MAGNITUDE = 3  # out[i] += sum_j |K_ij| |x_i - x_j|
+
+
+@numba.njit(inline="always")
+def _pair_coefficient(dw, i, j, positions, box, periodic, hsml, volume, tensors, dt):
+    dx = positions[i, 0] - positions[j, 0]
+    dy = positions[i, 1] - positions[j, 1]
+    dz = positions[i, 2] - positions[j, 2]
+    if periodic:
+        dx -= box[0] * np.rint(dx / box[0])
+        dy -= box[1] * np.rint(dy / box[1])
+        dz -= box[2] * np.rint(dz / box[2])
+    r2 = dx * dx + dy * dy + dz * dz
+    if r2 == 0.0:
+        return 0.0
+    r = np.sqrt(r2)
+    hi = hsml[i]
+    hj = hsml[j]
+    gradient = 0.0
+    if r < hi:
+        hi2 = hi * hi
+        gradient += dw(r / hi) / (hi2 * hi2)
+    if r < hj:
+        hj2 = hj * hj
+        gradient += dw(r / hj) / (hj2 * hj2)
+    if gradient == 0.0:
+        return 0.0
+    gradient *= 0.5 / r
+    axx = tensors[i, 0] + tensors[j, 0]
+    ayy = tensors[i, 1] + tensors[j, 1]
+    azz = tensors[i, 2] + tensors[j, 2]
+    axy = tensors[i, 3] + tensors[j, 3]
+    axz = tensors[i, 4] + tensors[j, 4]
+    ayz = tensors[i, 5] + tensors[j, 5]
+    projection = (
+        axx * dx * dx
+        + ayy * dy * dy
+        + azz * dz * dz
+        + 2.0 * (axy * dx * dy + axz * dx * dz + ayz * dy * dz)
+    ) / r2
+    return -dt * volume[i] * volume[j] * projection * gradient
+
+
+@numba.njit(parallel=True)
+def pair_sums(
+    action,
+    dw,
+    x,
+    out,
+    block,
+    block_start,
+    offsets,
+    row_first,
+    row_stop,
+    positions,
+    box,
+    periodic,
+    hsml,
+    volume,
+    tensors,
+    dt,
+):
+    """Accumulate pair sums of rows ``[row_first, row_stop)`` over one index block.
+
+    Parameters
+    ----------
+    action : int
+        One of the ``ACTION_*`` constants of this module.
+    dw : numba function
+        Normalised kernel derivative ``dw/dq``.
+    x : (n,) float64
+        Vector the operator acts on (specific energies for ``ACTION_BACKWARD``).
+    out : (n,) float64
+        Accumulator, added to.
+    block : (k,) int64
+        Neighbour indices ``indices[block_start : block_start + k]``.
+    offsets : (n + 1,) int64
+        CSR row starts of the full index array.
+    positions : (n, 3) float64; box : (3,) float64; periodic : bool
+    hsml, volume : (n,) float64
+        Support radii H and particle volumes m / rho.
+    tensors : (n, 6) float64
+        Conduction tensors over c_v (xx, yy, zz, xy, xz, yz).
+    dt : float
+        Time step.
+    """
+    block_stop = block_start + block.size
+    for i in numba.prange(row_first, row_stop):
+        first = max(offsets[i], block_start)
+        last = min(offsets[i + 1], block_stop)
+        total = 0.0
+        xi = x[i]
+        for k in range(first, last):
+            j = block[k - block_start]
+            coefficient = _pair_coefficient(
+                dw, i, j, positions, box, periodic, hsml, volume, tensors, dt
+            )
+            if action == ACTION_APPLY:
+                total += coefficient * (xi - x[j])
+            elif action == ACTION_DIAGONAL:
+                total += coefficient
+            elif action == ACTION_BACKWARD:
+                if coefficient < 0.0:
+                    total += coefficient * abs(xi - x[j])
+            else:
+                total += abs(coefficient) * abs(xi - x[j])
+        out[i] += total
+
+
+@numba.njit(parallel=True)
+def pair_coefficients(
+    dw,
+    out,
+    block,
+    block_start,
+    offsets,
+    row_first,
+    row_stop,
+    positions,
+    box,
+    periodic,
+    hsml,
+    volume,
+    tensors,
+    dt,
+):
+    """Write ``K_ij`` for the entries of one index block into ``out`` (same length)."""
+    block_stop = block_start + block.size
+    for i in numba.prange(row_first, row_stop):
+        first = max(offsets[i], block_start)
+        last = min(offsets[i + 1], block_stop)
+        for k in range(first, last):
+            j = block[k - block_start]
+            out[k - block_start] = _pair_coefficient(
+                dw, i, j, positions, box, periodic, hsml, volume, tensors, dt
+            )
+
+
+@numba.njit(parallel=True)
+def gather_gradient(
+    dw,
+    values,
+    out,
+    block,
+    block_start,
+    offsets,
+    row_first,
+    row_stop,
+    positions,
+    box,
+    periodic,
+    hsml,
+    volume,
+):
+    """Accumulate the SPH gradient ``sum_j V_j (f_j - f_i) grad_i W(r_ij, H_i)`` (n, 3)."""
+    block_stop = block_start + block.size
+    for i in numba.prange(row_first, row_stop):
+        first = max(offsets[i], block_start)
+        last = min(offsets[i + 1], block_stop)
+        hi = hsml[i]
+        gx = 0.0
+        gy = 0.0
+        gz = 0.0
+        for k in range(first, last):
+            j = block[k - block_start]
+            dx = positions[i, 0] - positions[j, 0]
+            dy = positions[i, 1] - positions[j, 1]
+            dz = positions[i, 2] - positions[j, 2]
+            if periodic:
+                dx -= box[0] * np.rint(dx / box[0])
+                dy -= box[1] * np.rint(dy / box[1])
+                dz -= box[2] * np.rint(dz / box[2])
+            r = np.sqrt(dx * dx + dy * dy + dz * dz)
+            if r == 0.0 or r >= hi:
+                continue
+            h2 = hi * hi
+            weight = volume[j] * (values[j] - values[i]) * dw(r / hi) / (h2 * h2 * r)
+            gx += weight * dx
+            gy += weight * dy
+            gz += weight * dz
+        out[i, 0] += gx
+        out[i, 1] += gy
+        out[i, 2] += gz
