@@ -37,7 +37,7 @@ _IN_CORE_FRACTION = 0.5
 # thread-private copies of the slab (outside the manager), and buckets need room.
 _SLAB_FRACTION = 1.0 / 16.0
 # Bucket blocks are sealed into ooc blocks once they hold this many particles.
-_BUCKET_PARTICLES = 1 << 16
+_BUCKET_PARTICLES = 1 << 15
 # Inputs of at least this many chunks (or of unknown length) show a progress bar.
 _PROGRESS_MIN_CHUNKS = 16
 _METHODS = ("snsb", "sph", "broadened", "ngp", "cic", "tsc")
@@ -80,6 +80,9 @@ class Gridder:
         Bucket volume that triggers a pass over the slabs (default: the budget).
     bucket_block : int
         Particles per sealed bucket block (the unit swapped out when buckets spill).
+    keep_s_values : bool
+        Keep every particle's S value (8 bytes each, in ooc blocks) for
+        :meth:`s_values`.
 
     Notes
     -----
@@ -100,6 +103,7 @@ class Gridder:
         slab_rows: int | None = None,
         pass_bytes: int | None = None,
         bucket_block: int = _BUCKET_PARTICLES,
+        keep_s_values: bool = False,
     ) -> None:
         if method not in _METHODS:
             raise ValueError(f"method must be one of {_METHODS}, got {method!r}")
@@ -127,6 +131,7 @@ class Gridder:
         if bucket_block < 1:
             raise ValueError(f"bucket_block must be >= 1, got {bucket_block}")
         self._bucket_block = int(bucket_block)
+        self._keep_s = bool(keep_s_values)
         self._n_columns = 6 if method == "snsb" else 5
         self._grid = ooc.ManagedArray(
             self.shape, np.float64, block_rows=self.layout.rows, manager=self._manager
@@ -192,7 +197,8 @@ class Gridder:
                 axis=self.projection_axis,
             )
             self._counters["amount_s_zero"] += float(amount[s_values < snsb.S_MIN].sum())
-            self._keep_s_values(s_values)
+            if self._keep_s:
+                self._keep_s_values(s_values)
         if self.layout.n_slabs == 1:
             # The grid is one block: deposit straight away (a resident pin is cheap).
             self._deposit_into(0, [(pos, hsml, amount, s_values)])
@@ -363,6 +369,8 @@ class Gridder:
         """
         if self.method != "snsb":
             raise ValueError(f"s_values: method {self.method!r} has no S values")
+        if not self._keep_s:
+            raise ValueError("s_values: construct the Gridder with keep_s_values=True")
         parts = []
         for block in self._s_blocks:
             with ooc.adhere_to(block, const=True) as view:

@@ -131,6 +131,25 @@ class ZarrGridWriter:
             raise ValueError(f"slab: shape {slab.shape} does not match rows {start}:{stop}")
         self._array[start:stop] = slab
 
+    def store(self, source: Any) -> None:
+        """Compute a dask array straight into the store (one graph, chunks in parallel).
+
+        The dask chunks are written by whichever worker computes them, so the store
+        must sit on a file system all workers see (a local one for a LocalCluster).
+        """
+        if self._array is None:
+            raise RuntimeError("ZarrGridWriter.store called outside its with-block")
+        if tuple(source.shape) != self.shape:
+            raise ValueError(f"source: shape {source.shape} is not the store's {self.shape}")
+        import dask.array as da
+
+        rows = self.chunks[0]
+        if any(size % rows for size in source.chunks[0][:-1]):
+            # Align dask chunks to whole zarr chunks along axis 0: no two tasks may
+            # write the same zarr chunk.
+            source = source.rechunk({0: rows * max(1, source.chunks[0][0] // rows)})
+        da.store(source, self._array, lock=False, compute=True)
+
     def __exit__(
         self,
         exc_type: type[BaseException] | None,
@@ -183,12 +202,26 @@ def write_grid(
     """
     shape = tuple(int(n) for n in source.shape)
     dtype = np.dtype(source.dtype)
+    if chunks is None:
+        # Zarr chunks that tile the source's own slabs, so that slab writes never share
+        # a zarr chunk.
+        rows = getattr(source, "block_rows", None)
+        if _is_dask(source):
+            rows = int(source.chunks[0][0])
+        chunks = default_chunks(shape, dtype.itemsize, rows=rows)
     with ZarrGridWriter(
         path, shape, dtype, chunks=chunks, attributes=attributes, overwrite=overwrite
     ) as writer:
-        for start, stop, slab in _iter_slabs(source):
-            writer.write(start, stop, slab)
+        if _is_dask(source):
+            writer.store(source)
+        else:
+            for start, stop, slab in _iter_slabs(source):
+                writer.write(start, stop, slab)
     return Path(path)
+
+
+def _is_dask(source: Any) -> bool:
+    return hasattr(source, "dask") and hasattr(source, "chunks") and hasattr(source, "compute")
 
 
 def _iter_slabs(source: Any) -> Iterable[tuple[int, int, np.ndarray]]:
@@ -197,12 +230,6 @@ def _iter_slabs(source: Any) -> Iterable[tuple[int, int, np.ndarray]]:
         return
     if hasattr(source, "iter_blocks"):
         yield from source.iter_blocks(const=True)
-        return
-    if hasattr(source, "blocks") and hasattr(source, "chunks") and hasattr(source, "compute"):
-        start = 0
-        for i, rows in enumerate(source.chunks[0]):
-            yield start, start + rows, np.asarray(source.blocks[i].compute())
-            start += rows
         return
     raise TypeError(
         f"source: expected a numpy array, an ooc.ManagedArray or a dask array, "

@@ -129,7 +129,7 @@ def test_managed_array_inputs_and_s_values(manager):
     assert (
         _relative(grid_chunks(arrays, box=BOX, shape=SHAPE_3D, manager=manager), expected) < 1e-12
     )
-    with Gridder(BOX, SHAPE_3D, manager=manager) as gridder:
+    with Gridder(BOX, SHAPE_3D, manager=manager, keep_s_values=True) as gridder:
         for chunk in _chunks(pos, hsml, amounts, 700):
             gridder.add(*chunk)
         s_expected = mapper.compute_s_values(pos, hsml, box=BOX, shape=SHAPE_3D)

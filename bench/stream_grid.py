@@ -1,0 +1,208 @@
+"""Out-of-core and distributed SNSB gridding of an HDF5 particle file.
+
+Modes (``--mode``):
+
+* ``ooc``: :func:`mapper.grid_chunks` over the file's datasets under an ``ooc``
+  memory budget; the grid (``--shape``^3 float64) is larger than the budget, so it is
+  held in slabs and the particles are bucketed by slab. Optionally writes the result
+  to zarr (``--zarr``). Run it inside ``../shared/tools/memcap``.
+* ``incore``: :func:`mapper.grid` on all particles at once (the baseline; needs the
+  particles and the grid in RAM).
+* ``dask``: :func:`mapper.distributed.grid` on a 2-worker ``LocalCluster``, the
+  particle blocks read from the file by the workers, the grid cut into slabs and
+  written to zarr slab row by slab row.
+
+Every mode prints wall time, the particle-cell pairs visited (estimated as
+``sum_j max(1, 4/3 pi (H_j / dx)^3)``), nanoseconds per pair, and the process's
+``VmHWM``/``RssAnon`` with the interpreter baseline measured after the imports.
+
+Usage::
+
+    python bench/stream_data.py /work/big/p.h5 --particles 5e7
+    ../shared/tools/memcap 2400M python bench/stream_grid.py /work/big/p.h5 --shape 1024 \\
+        --budget 2GiB --mode ooc
+    python bench/stream_grid.py /work/big/p.h5 --shape 512 --mode incore
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import shutil
+import tempfile
+import time
+
+import h5py
+import numpy as np
+
+import mapper
+import ooc
+from mapper import distributed
+from mapper._chunks import iter_chunks
+from mapper.gridder import Gridder
+from mapper.zarr_io import write_grid
+
+BOX = ((0.0, 1.0), (0.0, 1.0), (0.0, 1.0))
+MiB = 2**20
+
+
+def _status() -> dict[str, int]:
+    fields = {}
+    with open("/proc/self/status") as f:
+        for line in f:
+            key, _, value = line.partition(":")
+            if key in ("VmHWM", "VmRSS", "RssAnon"):
+                fields[key] = int(value.split()[0]) * 1024
+    return fields
+
+
+def _pairs(path: str, shape: int, rows: int = 1 << 21) -> float:
+    with h5py.File(path, "r") as f:
+        hsml = f["PartType0/SmoothingLength"]
+        total = 0.0
+        for start in range(0, hsml.shape[0], rows):
+            h_cells = hsml[start : start + rows] * shape
+            total += float(np.maximum(1.0, 4.0 / 3.0 * math.pi * h_cells**3).sum())
+    return total
+
+
+def _run_ooc(args: argparse.Namespace) -> dict:
+    limit = ooc.parse_size(args.budget) - ooc.parse_size(args.reserve)
+    swap_dir = args.swap_dir or tempfile.gettempdir()
+    manager = ooc.MemoryManager(limit, swap_dir=swap_dir, swap_policy="extend")
+    with h5py.File(args.path, "r") as f:
+        group = f["PartType0"]
+        triple = (group["Coordinates"], group["SmoothingLength"], group["Masses"])
+        start = time.perf_counter()
+        gridder = Gridder(BOX, args.shape, method=args.method, periodic=True, manager=manager)
+        for chunk in iter_chunks(triple):
+            gridder.add_chunk(chunk)
+        result = gridder.result()
+        grid_s = time.perf_counter() - start
+    out = {"grid_s": grid_s, "result": type(result).__name__, "gridder": gridder.diagnostics()}
+    if args.zarr:
+        start = time.perf_counter()
+        write_grid(args.zarr, result, overwrite=True, attributes={"method": args.method})
+        out["zarr_s"] = time.perf_counter() - start
+    total = 0.0
+    for _, _, slab in (
+        result.iter_blocks(const=True) if hasattr(result, "iter_blocks") else [(0, 0, result)]
+    ):
+        total += float(slab.sum())
+    out["integral"] = total / args.shape**3
+    out["stats"] = manager.stats()
+    if hasattr(result, "free"):
+        result.free()
+    manager.close()
+    return out
+
+
+def _run_incore(args: argparse.Namespace) -> dict:
+    with h5py.File(args.path, "r") as f:
+        group = f["PartType0"]
+        pos = group["Coordinates"][:]
+        hsml = group["SmoothingLength"][:]
+        mass = group["Masses"][:]
+    start = time.perf_counter()
+    result = mapper.grid(pos, hsml, mass, box=BOX, shape=args.shape, method=args.method,
+                         periodic=True)  # fmt: skip
+    grid_s = time.perf_counter() - start
+    return {"grid_s": grid_s, "integral": float(result.sum()) / args.shape**3}
+
+
+def _read_rows(path: str, name: str, start: int, stop: int) -> np.ndarray:
+    with h5py.File(path, "r") as f:
+        return f["PartType0"][name][start:stop]
+
+
+def _run_dask(args: argparse.Namespace) -> dict:
+    import dask
+    import dask.array as da
+    from distributed import Client, LocalCluster
+
+    with h5py.File(args.path, "r") as f:
+        n = f["PartType0/SmoothingLength"].shape[0]
+    rows = args.chunk
+    columns = {}
+    for name, tail in (("Coordinates", (3,)), ("SmoothingLength", ()), ("Masses", ())):
+        blocks = [
+            da.from_delayed(
+                dask.delayed(_read_rows)(args.path, name, s, min(s + rows, n)),
+                shape=(min(s + rows, n) - s, *tail),
+                dtype=np.float64,
+            )
+            for s in range(0, n, rows)
+        ]
+        columns[name] = da.concatenate(blocks)
+    worker_memory = ooc.parse_size(args.budget) // args.workers
+    cluster = LocalCluster(
+        n_workers=args.workers, threads_per_worker=1, processes=True,
+        memory_limit=worker_memory, dashboard_address=None,
+    )  # fmt: skip
+    client = Client(cluster)
+    row_bytes = 8 * args.shape**2
+    slab_rows = max(1, int(args.slab_fraction * worker_memory // row_bytes))
+    start = time.perf_counter()
+    result = distributed.grid(
+        columns["Coordinates"], columns["SmoothingLength"], columns["Masses"], box=BOX,
+        shape=args.shape, method=args.method, periodic=True, slab_rows=slab_rows,
+    )  # fmt: skip
+    target = args.zarr or os.path.join(args.swap_dir or tempfile.gettempdir(), "dask_grid.zarr")
+    write_grid(target, result, overwrite=True)
+    grid_s = time.perf_counter() - start
+    client.close()
+    cluster.close()
+    out = {"grid_s": grid_s, "slab_rows": slab_rows, "zarr": target}
+    if not args.zarr:
+        shutil.rmtree(target, ignore_errors=True)
+    return out
+
+
+def main() -> None:
+    """Command-line entry point."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("path")
+    parser.add_argument("--shape", type=int, default=1024)
+    parser.add_argument("--mode", choices=("ooc", "incore", "dask"), default="ooc")
+    parser.add_argument("--method", default="snsb")
+    parser.add_argument("--budget", default="2GiB", help="whole-process memory budget")
+    parser.add_argument(
+        "--reserve", default="640MiB",
+        help="part of the budget kept outside ooc: deposit scratch (256 MiB), the "
+        "particle chunk in flight and its copies, bucket tails",
+    )  # fmt: skip
+    parser.add_argument("--swap-dir", default=None)
+    parser.add_argument("--zarr", default=None)
+    parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--chunk", type=int, default=1 << 20)
+    parser.add_argument("--slab-fraction", type=float, default=1 / 16)
+    args = parser.parse_args()
+
+    baseline = _status()
+    runner = {"ooc": _run_ooc, "incore": _run_incore, "dask": _run_dask}[args.mode]
+    out = runner(args)
+    status = _status()
+    pairs = _pairs(args.path, args.shape)
+    print(f"mode {args.mode}  shape {args.shape}^3  method {args.method}  file {args.path}")
+    print(f"grid time {out['grid_s']:.1f} s   pairs {pairs:.3e}   "
+          f"{out['grid_s'] / pairs * 1e9:.2f} ns/pair")  # fmt: skip
+    for key in ("zarr_s", "integral", "slab_rows", "result", "gridder"):
+        if key in out:
+            print(f"{key} {out[key]}")
+    if "stats" in out:
+        st = out["stats"]
+        print(
+            f"ooc limit {st['limit'] / MiB:.0f} MiB  peak resident "
+            f"{st['peak_resident_bytes'] / MiB:.0f} MiB  swap written "
+            f"{st['bytes_written'] / MiB:.0f} MiB  swap read {st['bytes_read'] / MiB:.0f} MiB  "
+            f"swap_outs {st['swap_outs']}  swap_ins {st['swap_ins']}"
+        )
+    print(
+        f"baseline RSS {baseline['VmRSS'] / MiB:.0f} MiB   VmHWM {status['VmHWM'] / MiB:.0f} MiB"
+        f"   RssAnon now {status['RssAnon'] / MiB:.0f} MiB   budget {args.budget}"
+    )
+
+
+if __name__ == "__main__":
+    main()
