@@ -18,8 +18,6 @@ from types import TracebackType
 from typing import Any
 
 import numpy as np
-import zarr
-import zarr.codecs
 
 __all__ = [
     "COMPLETE_ATTRIBUTE",
@@ -109,6 +107,9 @@ class ZarrGridWriter:
         self._array: Any = None
 
     def __enter__(self) -> ZarrGridWriter:
+        import zarr  # on demand: importing zarr costs about a second
+        import zarr.codecs
+
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._array = zarr.create_array(
             store=str(self._temporary),
@@ -259,6 +260,8 @@ def open_grid(path: str | os.PathLike[str], *, as_dask: bool = False) -> Any:
     IncompleteStoreError
         When the store lacks the completion marker (an interrupted write).
     """
+    import zarr
+
     path = Path(path)
     if not path.exists():
         raise FileNotFoundError(f"path: no grid store at {path}")
