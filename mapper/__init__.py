@@ -33,3 +33,18 @@ __all__ = [
     "weighted_grid",
     "weighted_project",
 ]
+
+# Streaming, out-of-core and distributed gridding (mapper.gridder, mapper.zarr_io). The
+# dask entry points live in mapper.distributed (``mapper.distributed.grid``/``project``),
+# imported on demand so that ``import mapper`` does not import dask.
+from mapper.gridder import Gridder, grid_chunks, project_chunks
+from mapper.zarr_io import IncompleteStoreError, open_grid, write_grid
+
+__all__ += [
+    "Gridder",
+    "IncompleteStoreError",
+    "grid_chunks",
+    "open_grid",
+    "project_chunks",
+    "write_grid",
+]
