@@ -55,9 +55,7 @@ class _Store:
             if not hasattr(ooc, "ManagedArray"):
                 # The out-of-core array is not available in this build: read the source.
                 return spec.source
-            array = ooc.ManagedArray.from_source(
-                spec.source, block_rows=_block_rows_for(spec.source), manager=self.manager
-            )
+            array = ooc.ManagedArray.from_source(spec.source, manager=self.manager)
             self.arrays[key] = array
         return array
 

@@ -175,7 +175,9 @@ class BinarySource(RowSource):
 
     def _read(self, start: int, stop: int) -> np.ndarray:
         count = (stop - start) * self.row_items
-        out = np.empty(count, dtype=self.stored_dtype)
+        # Read the raw bytes into a native-order buffer and swap in place: the result
+        # owns its memory (no view), so a managed block can adopt it without a copy.
+        out = np.empty(count, dtype=self.dtype)
         with open(self.path, "rb", buffering=0) as handle:
             handle.seek(self.offset + start * self.row_bytes)
             got = handle.readinto(memoryview(out).cast("B")) if count else 0
@@ -185,8 +187,9 @@ class BinarySource(RowSource):
                 f"{start}:{stop} (truncated file?)"
             )
         if self.stored_dtype.byteorder not in ("=", "|") and not self.stored_dtype.isnative:
-            out = out.byteswap().view(self.dtype)
-        return out.reshape((stop - start, *self.shape[1:]))
+            out.byteswap(inplace=True)
+        out.shape = (stop - start, *self.shape[1:])
+        return out
 
 
 class ConcatSource(RowSource):

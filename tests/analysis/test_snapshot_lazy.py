@@ -1,0 +1,89 @@
+"""Lazy loading: a large file under a small budget reads only what is used."""
+
+from __future__ import annotations
+
+import h5py
+import numpy as np
+import pytest
+
+import analysis
+import ooc
+
+N = 9_600_000  # 28 bytes per particle: about 256 MiB of particle data
+BUDGET = 32 << 20
+
+
+def _rchar() -> int:
+    # Bytes this process read through read()/pread() (h5py included), page cache or not.
+    with open("/proc/self/io") as f:
+        for line in f:
+            if line.startswith("rchar:"):
+                return int(line.split()[1])
+    raise RuntimeError("no rchar in /proc/self/io")
+
+
+@pytest.fixture(scope="module")
+def bigfile(tmp_path_factory):
+    path = tmp_path_factory.mktemp("big") / "big.hdf5"
+    step = 1_200_000
+    with h5py.File(path, "w") as f:
+        header = f.create_group("Header")
+        header.attrs["NumPart_ThisFile"] = np.array([0, N, 0, 0, 0, 0], dtype=np.uint32)
+        header.attrs["NumPart_Total"] = np.array([0, N, 0, 0, 0, 0], dtype=np.uint64)
+        header.attrs["MassTable"] = np.array([0, 1.0, 0, 0, 0, 0])
+        header.attrs["BoxSize"] = 1000.0
+        header.attrs["Time"] = 1.0
+        header.attrs["Redshift"] = 0.0
+        header.attrs["NumFilesPerSnapshot"] = 1
+        group = f.create_group("PartType1")
+        coordinates = group.create_dataset("Coordinates", (N, 3), dtype="f4")
+        velocities = group.create_dataset("Velocities", (N, 3), dtype="f4")
+        ids = group.create_dataset("ParticleIDs", (N,), dtype="u4")
+        for start in range(0, N, step):
+            stop = min(N, start + step)
+            rows = np.arange(start, stop, dtype=np.float32)
+            coordinates[start:stop] = np.stack([rows % 1000, rows % 7, rows % 13], axis=1)
+            velocities[start:stop] = np.ones((stop - start, 3), dtype=np.float32)
+            ids[start:stop] = np.arange(start, stop, dtype=np.uint32)
+    return path
+
+
+@pytest.mark.slow
+def test_lazy_load_touches_only_what_is_used(bigfile):
+    assert bigfile.stat().st_size >= 250 << 20
+    with ooc.MemoryManager(BUDGET) as manager:
+        before = _rchar()
+        snap = analysis.load(bigfile, manager=manager)
+        assert len(snap.dm) == N
+        field = snap.dm["Coordinates"]
+        assert field.shape == (N, 3)
+        assert _rchar() - before < 1 << 20  # headers only
+        assert manager.stats()["source_bytes_read"] == 0
+
+        # A few rows read one block, not the field.
+        rows = field[5_000_000:5_000_010]
+        np.testing.assert_array_equal(rows[:, 0], np.arange(5_000_000, 5_000_010) % 1000)
+        stats = manager.stats()
+        assert 0 < stats["source_bytes_read"] <= 8 << 20
+
+        # A const scan of one field reads that field once, writes no swap, stays in budget.
+        before = _rchar()
+        total = 0.0
+        for _, _, block in snap.dm["Velocities"].iter_blocks():
+            total += float(block.sum(dtype=np.float64))
+        assert total == 3 * N
+        stats = manager.stats()
+        velocity_bytes = N * 3 * 4
+        assert stats["bytes_written"] == 0 and stats["swap_outs"] == 0
+        assert stats["peak_resident_bytes"] <= BUDGET
+        read = _rchar() - before
+        assert velocity_bytes <= read < velocity_bytes + (16 << 20)
+        assert stats["source_bytes_read"] <= velocity_bytes + (8 << 20) + (8 << 20)
+
+        # A region selection scans Coordinates only; ParticleIDs of the few selected.
+        part = snap.dm.select(analysis.Slab("x", 10, 11))
+        before = _rchar()
+        ids = np.asarray(part["ParticleIDs"])
+        assert len(ids) == N // 1000 and np.all(ids % 1000 == 10)
+        assert _rchar() - before >= N * 12  # the coordinates, once
+        assert manager.stats()["bytes_written"] == 0
