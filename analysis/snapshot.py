@@ -16,9 +16,9 @@ from typing import Any
 import astropy.units as u
 import numpy as np
 
+import ooc
 from analysis import select as _select
 from analysis.io import FieldSpec, SnapshotData, read_snapshot_data
-from analysis.io._sources import read_rows
 from analysis.units import CodeUnits, FieldUnit, to_quantity
 
 __all__ = ["SPECIES", "Field", "Snapshot", "Species", "load"]
@@ -50,11 +50,6 @@ class _Store:
         key = (number, spec.name)
         array = self.arrays.get(key)
         if array is None:
-            import ooc
-
-            if not hasattr(ooc, "ManagedArray"):
-                # The out-of-core array is not available in this build: read the source.
-                return spec.source
             array = ooc.ManagedArray.from_source(spec.source, manager=self.manager)
             self.arrays[key] = array
         return array
@@ -415,19 +410,13 @@ class Field:
         return self.species._store.array(self.species.number, self.spec)
 
     def _read(self, rows: np.ndarray | slice) -> np.ndarray:
-        array = self.managed
-        if isinstance(rows, slice) or hasattr(array, "iter_blocks"):
-            return np.asarray(array[rows])
-        return read_rows(array, rows, _block_rows_for(self.spec.source))
+        return np.asarray(self.managed[rows])
 
     def values(self) -> np.ndarray:
         """Stored values of the selected rows (code units), as one numpy array."""
         index = self.species.rows
         if index is None:
-            array = self.managed
-            if hasattr(array, "to_numpy"):
-                return np.asarray(array.to_numpy())
-            return np.asarray(array[0 : self.spec.source.shape[0]])
+            return self.managed.to_numpy()
         return self._read(index)
 
     def __array__(self, dtype: Any = None, copy: bool | None = None) -> np.ndarray:
@@ -467,7 +456,7 @@ class Field:
         index = self.species.rows
         array = self.managed
         if index is None:
-            if block_rows is None and hasattr(array, "iter_blocks"):
+            if block_rows is None:
                 yield from array.iter_blocks(const=True)
                 return
             step = block_rows or _block_rows_for(self.spec.source)

@@ -24,7 +24,6 @@ __all__ = [
     "DerivedSource",
     "HDF5DatasetSource",
     "RowSource",
-    "read_rows",
 ]
 
 
@@ -299,36 +298,3 @@ class DerivedSource(RowSource):
     def _read(self, start: int, stop: int) -> np.ndarray:
         arrays = [source[start:stop] for source in self.inputs]
         return np.asarray(self.function(*arrays), dtype=self.dtype)
-
-
-def read_rows(source: Any, index: np.ndarray | None, block_rows: int) -> np.ndarray:
-    """Read selected rows of a source, block by block.
-
-    Parameters
-    ----------
-    source : source
-        Any object with ``.shape``, ``.dtype`` and slice reads.
-    index : numpy.ndarray of int or None
-        Sorted row numbers to read; None reads every row.
-    block_rows : int
-        Rows read per request.
-
-    Returns
-    -------
-    numpy.ndarray
-        The rows, shape ``(len(index), *source.shape[1:])``.
-    """
-    if index is None:
-        return np.asarray(source[0 : source.shape[0]])
-    out = np.empty((len(index), *source.shape[1:]), dtype=source.dtype)
-    if len(index) == 0:
-        return out
-    done = 0
-    while done < len(index):
-        start = int(index[done])
-        stop = min(start + block_rows, source.shape[0])
-        end = int(np.searchsorted(index, stop, side="left"))
-        rows = source[start:stop]
-        out[done:end] = rows[index[done:end] - start]
-        done = end
-    return out
