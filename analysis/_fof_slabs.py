@@ -1,18 +1,24 @@
 """Out-of-core friends-of-friends: slabs along x with a ghost layer, merged across faces.
 
-Each slab holds its own ("core") particles plus every particle within one linking length
-of its x range ("ghosts", shifted by the period where they wrap). A pair closer than the
-linking length always has one member in some slab's core and the other in that slab's
-core or ghosts, so linking every slab finds every pair. Groups that reach a ghost get a
-provisional label and an equivalence (label, ghost particle); the ghost's own slab gives
-that particle its provisional label, and a small union-find over the labels of such
-face groups merges them. Only groups smaller than ``min_members`` that touch no ghost
-are dropped early, so memory stays at one slab plus the per-particle labels, which live
-in an ``ooc.ManagedArray`` when they exceed the budget.
+One pass over the positions sorts every particle into the records of its slab (x range)
+and, within one linking length of a face, into the records of the neighbouring slab as
+a "ghost" (shifted by the period where it wraps); out of core the records go to scratch
+files, so each slab afterwards reads only its own. A pair closer than the linking length
+always has one member in some slab's core and the other among that slab's core or
+ghosts, so linking every slab finds every pair. Groups that reach a ghost keep a
+provisional label; each ghost's label in its own slab gives an equivalence, and a small
+union-find over the labels of such face groups merges them. Groups smaller than
+``min_members`` that touch no ghost are dropped at once. Kept members are stored as
+compact per-slab lists (``ooc.ManagedArray`` beyond a quarter of the budget), and the
+per-particle group numbers are written block by block at the end.
 """
 
 from __future__ import annotations
 
+import os
+import shutil
+import tempfile
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -122,35 +128,98 @@ def _slab_bounds(
     return np.unique(np.asarray(bounds, dtype=np.float64))
 
 
-def _gather_slab(
-    positions: Any, n: int, block_rows: int, x0: float, x1: float, last: bool,
-    linking_length: float, box: float | None,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Positions (x shifted next to the slab), global indices and core flags of one slab."""
-    parts_pos, parts_index, parts_core = [], [], []
+class _Buckets:
+    """Per-slab particle records (position, index, core flag), in memory or in files.
+
+    One pass over the positions sorts every particle into its slab and, within one
+    linking length of a face, into the neighbouring slab as a ghost; each slab then reads
+    only its own records instead of scanning all positions again.
+    """
+
+    def __init__(self, n_slabs: int, dtype: np.dtype, directory: str | None) -> None:
+        self.dtype = np.dtype([("pos", dtype, (3,)), ("index", "<i8"), ("core", "u1")])
+        self.directory = directory
+        self.parts: list[list[np.ndarray]] = [[] for _ in range(n_slabs)]
+        self.files = []
+        if directory is not None:
+            self.files = [open(Path(directory) / f"slab_{k}.bin", "wb")  # noqa: SIM115
+                          for k in range(n_slabs)]
+
+    def append(self, slab: int, records: np.ndarray) -> None:
+        if self.files:
+            records.tofile(self.files[slab])
+        else:
+            self.parts[slab].append(records)
+
+    def take(self, slab: int) -> np.ndarray:
+        """All records of one slab (in increasing particle index), then forgets them."""
+        if self.files:
+            handle = self.files[slab]
+            handle.close()
+            path = Path(handle.name)
+            records = np.fromfile(path, dtype=self.dtype)
+            path.unlink()
+            return records
+        parts, self.parts[slab] = self.parts[slab], []
+        return np.concatenate(parts) if parts else np.zeros(0, dtype=self.dtype)
+
+    def close(self) -> None:
+        for handle in self.files:
+            if not handle.closed:
+                handle.close()
+            Path(handle.name).unlink(missing_ok=True)
+
+
+def _partition(
+    positions: Any, n: int, block_rows: int, bounds: np.ndarray, linking_length: float,
+    box: float | None, buckets: _Buckets,
+) -> None:
+    """Sort every particle into its slab, and into neighbours as a ghost near a face."""
+    n_slabs = bounds.shape[0] - 1
+    inner = bounds[1:-1]
     for start in range(0, n, block_rows):
-        rows = np.array(positions[start : min(start + block_rows, n)], dtype=np.float64)
+        rows = np.asarray(positions[start : min(start + block_rows, n)])
+        if not np.all(np.isfinite(rows)):
+            raise ValueError(f"positions contain non-finite values in rows from {start}")
         if box is not None:
-            rows = np.mod(rows, box)
-        x = rows[:, 0]
-        core = (x >= x0) & ((x < x1) | (last & (x <= x1)))
-        near = (x >= x0 - linking_length) & (x <= x1 + linking_length)
-        if box is not None:
-            # Ghosts across the periodic x face, moved next to the slab.
-            low = x + box <= x1 + linking_length
-            high = x - box >= x0 - linking_length
-            rows[low & ~near, 0] += box
-            rows[high & ~near & ~low, 0] -= box
-            near = near | low | high
-        take = np.nonzero(near)[0]
-        parts_pos.append(rows[take])
-        parts_index.append(start + take)
-        parts_core.append(core[take])
-    return (
-        np.concatenate(parts_pos),
-        np.concatenate(parts_index).astype(np.int64),
-        np.concatenate(parts_core),
-    )
+            rows = np.mod(rows, rows.dtype.type(box))
+        x = rows[:, 0].astype(np.float64)
+        slab = np.searchsorted(inner, x, side="right")
+        targets = [slab]
+        local = [np.arange(rows.shape[0])]
+        shifts = [np.zeros(rows.shape[0])]
+        cores = [np.ones(rows.shape[0], dtype=np.uint8)]
+        if n_slabs > 1:
+            low = np.nonzero(x - bounds[slab] <= linking_length)[0]
+            high = np.nonzero(bounds[slab + 1] - x <= linking_length)[0]
+            for where, step in ((low, -1), (high, 1)):
+                neighbour = slab[where] + step
+                shift = np.zeros(where.shape[0])
+                if box is not None:
+                    # Across the periodic x face the ghost moves next to its new slab.
+                    shift[neighbour < 0] = box
+                    shift[neighbour >= n_slabs] = -box
+                    neighbour %= n_slabs
+                else:
+                    keep = (neighbour >= 0) & (neighbour < n_slabs)
+                    where, neighbour, shift = where[keep], neighbour[keep], shift[keep]
+                targets.append(neighbour)
+                local.append(where)
+                shifts.append(shift)
+                cores.append(np.zeros(where.shape[0], dtype=np.uint8))
+        target = np.concatenate(targets)
+        row = np.concatenate(local)
+        order = np.lexsort((row, target))
+        target, row = target[order], row[order]
+        records = np.empty(row.shape[0], dtype=buckets.dtype)
+        records["pos"] = rows[row]
+        records["pos"][:, 0] += np.concatenate(shifts)[order].astype(rows.dtype)
+        records["index"] = start + row
+        records["core"] = np.concatenate(cores)[order]
+        cuts = np.searchsorted(target, np.arange(n_slabs + 1))
+        for k in range(n_slabs):
+            if cuts[k + 1] > cuts[k]:
+                buckets.append(k, records[cuts[k] : cuts[k + 1]])
 
 
 def fof_slabs(
@@ -164,8 +233,13 @@ def fof_slabs(
     n_slabs: int,
     block_rows: int,
     manager: Any,
+    scratch_dir: str | None = None,
 ):
-    """Out-of-core friends-of-friends; arguments as :func:`analysis.halos.fof` (checked)."""
+    """Out-of-core friends-of-friends; arguments as :func:`analysis.halos.fof` (checked).
+
+    ``scratch_dir`` holds the per-slab particle files when out of core (default
+    ``$SPHOOC_SWAP_DIR`` or the system temporary directory); they are removed after use.
+    """
     from analysis.halos import (
         FoFCatalogue,
         _absolute_linking_length,
@@ -183,21 +257,54 @@ def fof_slabs(
     store = _Store(budget is None or 16 * n <= 0.25 * budget, manager, block_rows)
     output_bounds = np.append(np.arange(0, n, block_rows, dtype=np.int64), n)
 
+    n_bounds = bounds.shape[0] - 1
+    dtype = np.dtype(getattr(positions, "dtype", np.float64))
+    dtype = dtype if dtype in (np.float32, np.float64) else np.dtype(np.float64)
+    scratch = None
+    if not store.in_memory:
+        scratch = tempfile.mkdtemp(prefix="sphooc-fof-", dir=scratch_dir
+                                   or os.environ.get("SPHOOC_SWAP_DIR"))
+    buckets = _Buckets(n_bounds, dtype, scratch)
+    try:
+        _partition(positions, n, block_rows, bounds, absolute, box, buckets)
+        group_ids, n_groups = _link_slabs(buckets, bounds, absolute, box, min_members, store,
+                                          output_bounds)
+    finally:
+        buckets.close()
+        if scratch is not None:
+            shutil.rmtree(scratch, ignore_errors=True)
+
+    def blocks():
+        for start in range(0, n, block_rows):
+            stop = min(start + block_rows, n)
+            yield start, stop, group_ids[start:stop], positions[start:stop]
+
+    lengths, group_masses, centres = _group_sums(blocks(), masses, n_groups, box)
+    return FoFCatalogue(
+        group_ids, lengths, group_masses, centres, absolute, min_members, box, n_bounds,
+    )
+
+
+def _link_slabs(
+    buckets: _Buckets, bounds: np.ndarray, absolute: float, box: float | None,
+    min_members: int, store: _Store, output_bounds: np.ndarray,
+) -> tuple[Any, int]:
+    """Link slab after slab, merge across faces; the per-particle numbers and group count."""
+    n_bounds = bounds.shape[0] - 1
     periodic = np.array([False, box is not None, box is not None])
     slab_labels, slab_counts, slab_first = [], [], []
     kept_index, kept_label, kept_cuts = [], [], []
     ghost_particles, ghost_labels, ghost_owners = [], [], []
-
     next_label = 0
-    n_bounds = bounds.shape[0] - 1
     for k in range(n_bounds):
-        x0, x1 = bounds[k], bounds[k + 1]
+        x0 = bounds[k]
         # With one slab in a periodic box the x axis wraps onto itself: no ghosts.
         single = box is not None and n_bounds == 1
-        slab_pos, slab_index, slab_core = _gather_slab(
-            positions, n, block_rows, x0, x1, k == n_bounds - 1,
-            0.0 if single else absolute, box,
-        )
+        records = buckets.take(k)
+        slab_pos = records["pos"].astype(np.float64)
+        slab_index = records["index"]
+        slab_core = records["core"].astype(bool)
+        del records
         if slab_pos.shape[0] == 0:
             kept_index.append(np.zeros(0, np.int64))
             kept_label.append(np.zeros(0, np.int64))
@@ -262,18 +369,9 @@ def fof_slabs(
     final = numbers[parent]
     n_groups = int(numbers.max()) + 1 if numbers.shape[0] else 0
 
-    group_ids = store.output(n)
+    group_ids = store.output(int(output_bounds[-1]))
     _fill_output(group_ids, output_bounds, kept_index, kept_label, kept_cuts, final)
-
-    def blocks():
-        for start in range(0, n, block_rows):
-            stop = min(start + block_rows, n)
-            yield start, stop, group_ids[start:stop], positions[start:stop]
-
-    lengths, group_masses, centres = _group_sums(blocks(), masses, n_groups, box)
-    return FoFCatalogue(
-        group_ids, lengths, group_masses, centres, absolute, min_members, box, n_bounds,
-    )
+    return group_ids, n_groups
 
 
 def _labels_in_owner_slabs(
