@@ -130,27 +130,29 @@ def main() -> None:
         if block <= 4096:  # keep the tiny-block run short: the per-block cost dominates
             steps = min(steps, 4000)
         t_plain, t_ooc, t_pin = [], [], []
-        for _ in range(args.repeats):
-            gc.collect()
-            t0 = time.perf_counter()
-            plain = run_plain(n, steps)
-            t_plain.append(time.perf_counter() - t0)
-            with ooc.MemoryManager(limit) as m:
+        for rep in range(args.repeats):
+            # Rotate the order of the three variants so none always runs first.
+            variants = [("plain", t_plain), ("ooc", t_ooc), ("pin", t_pin)]
+            variants = variants[rep % 3:] + variants[:rep % 3]
+            managers = {name: ooc.MemoryManager(limit) for name in ("ooc", "pin")}
+            results = {}
+            for name, times in variants:
                 gc.collect()
                 t0 = time.perf_counter()
-                managed = run_ooc(n, steps, m)
-                t_ooc.append(time.perf_counter() - t0)
+                if name == "plain":
+                    results[name] = run_plain(n, steps)
+                elif name == "ooc":
+                    results[name] = run_ooc(n, steps, managers[name])
+                else:
+                    results[name] = run_ooc_pin(n, steps, managers[name])
+                times.append(time.perf_counter() - t0)
+                del results[name]  # free before the next variant: equal memory for all
+            for m in managers.values():
                 assert m.stats()["swap_outs"] == 0
-                _check(plain, managed)
-                del managed
-            with ooc.MemoryManager(limit) as m:
-                gc.collect()
-                t0 = time.perf_counter()
-                managed = run_ooc_pin(n, steps, m)
-                t_pin.append(time.perf_counter() - t0)
-                _check(plain, managed)
-                del managed
-            del plain
+                m.close()
+        with ooc.MemoryManager(limit) as m:  # the managed runs store the same numbers
+            _check(run_plain(n, 3), run_ooc(n, 3, m))
+            _check(run_plain(n, 3), run_ooc_pin(n, 3, m))
         per_block = _bookkeeping(n, min(steps, 2000), limit)
         tp, to = statistics.median(t_plain), statistics.median(t_ooc)
         ti = statistics.median(t_pin)

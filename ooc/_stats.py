@@ -38,8 +38,10 @@ class Counters:
     blocks: int = 0
     materialized: int = 0
     waits: int = 0
+    wait_seconds: float = 0.0
+    demand_load_seconds: float = 0.0
 
-    def as_dict(self) -> dict[str, int]:
+    def as_dict(self) -> dict[str, float]:
         """Counters as a plain dict."""
         return {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
 

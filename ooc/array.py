@@ -262,9 +262,18 @@ class ManagedArray:
             for b in range(sel.start // br, (sel.stop - 1) // br + 1 if sel.count else 0):
                 lo = max(sel.start, b * br)
                 hi = min(sel.stop, (b + 1) * br)
-                with AdhereTo(self._blocks[b]) as a:
-                    a[(slice(lo - b * br, hi - b * br), *rest)] = value[lo - sel.start:
-                                                                        hi - sel.start]
+                ptr = self._blocks[b]
+                part = value[lo - sel.start:hi - sel.start]
+                if not rest and hi - lo == ptr.shape[0]:
+                    # The whole block is overwritten: no need to read it first.
+                    a = self.manager._pin(ptr._b, False, discard=True)
+                    try:
+                        a[...] = part
+                    finally:
+                        self.manager._unpin(ptr._b)
+                    continue
+                with AdhereTo(ptr) as a:
+                    a[(slice(lo - b * br, hi - b * br), *rest)] = part
             return
         for b, pos, local in self._groups(sel.rows):  # type: ignore[arg-type]
             with AdhereTo(self._blocks[b]) as a:

@@ -64,6 +64,9 @@ class MemoryManager:
         :class:`ooc.prefetch.IOPool` of ``io_threads`` threads.
     trace : bool
         Record the time series returned by :meth:`trace`.
+    swap : FileSwap, optional
+        Swap storage to use instead of a new :class:`ooc.swap.FileSwap` (for instance a
+        subclass that injects latency in benchmarks); closed with the manager.
     """
 
     def __init__(self, limit: int | str, swap_dir: str | None = None,
@@ -71,7 +74,7 @@ class MemoryManager:
                  io_threads: int = 2, swap_policy: SwapPolicy = "fail",
                  overcommit: str = "raise", *, swap_size: int | str | None = None,
                  clock: Callable[[], float] = time.perf_counter, executor: Any = None,
-                 trace: bool = True) -> None:
+                 trace: bool = True, swap: FileSwap | None = None) -> None:
         self.limit = parse_size(limit, "limit")
         if self.limit <= 0:
             raise ValueError("limit must be > 0 bytes")
@@ -94,10 +97,13 @@ class MemoryManager:
         self._pre = PreemptiveBudget(self.limit, preemptive_fraction)
         self._preemptive: dict[Block, None] = {}  # load order: oldest first
         self._c = Counters()
+        self._clock = clock
         self._trace = TraceRecorder(clock) if trace else None
         self._io = executor if executor is not None else IOPool(io_threads)
         self._own_io = executor is None
-        self._swap: FileSwap | None = None
+        self._swap: FileSwap | None = swap
+        if swap is not None:
+            swap._reclaim = self._reclaim
         self._waiters = 0
         self._graveyard: deque[Block] = deque()  # blocks whose handle was collected
         self._io_error: BaseException | None = None
@@ -119,8 +125,11 @@ class MemoryManager:
             ``preemptive_loads``, ``preemptive_hits``, ``preemptive_waits`` (hits on a
             block still loading), ``decays`` (preemptive blocks decayed),
             ``dropped_clean`` (evictions without a write), ``const_copies_dropped``,
-            ``waits``; and ``limit``, ``preemptive_limit``, ``hit_ratio``, ``blocks``,
-            ``swap_capacity``, ``swap_free_bytes``.
+            ``materialized`` (blocks filled or copied in without I/O), ``waits``; seconds:
+            ``wait_seconds`` (threads blocked on I/O or memory), ``demand_load_seconds``
+            (reads done by pinning threads themselves); and ``limit``,
+            ``preemptive_limit``, ``hit_ratio`` (preemptive hits over hits plus misses),
+            ``blocks``, ``swap_capacity``, ``swap_free_bytes``, ``swap_dir``.
         """
         with self._lock:
             self._reap()
@@ -161,8 +170,9 @@ class MemoryManager:
             for name in ("swap_ins", "swap_outs", "source_reads", "preemptive_loads",
                          "preemptive_hits", "preemptive_waits", "misses", "decays",
                          "decayed_bytes", "dropped_clean", "const_copies_dropped",
-                         "bytes_read", "bytes_written", "source_bytes_read", "waits"):
-                setattr(c, name, 0)
+                         "bytes_read", "bytes_written", "source_bytes_read", "waits",
+                         "materialized", "wait_seconds", "demand_load_seconds"):
+                setattr(c, name, type(getattr(c, name))())
             c.peak_resident_bytes = c.resident_bytes
 
     def close(self) -> None:
@@ -213,6 +223,32 @@ class MemoryManager:
                 self._reap()
             self._ring.add_absent(b)
             self._c.blocks += 1
+        return b
+
+    def _new_resident(self, array: np.ndarray) -> Block:
+        """A new block whose content is a copy of ``array``; the copy runs unlocked."""
+        b = Block(array.shape, array.dtype, None)
+        n = b.nbytes
+        if n > self.limit:
+            raise OutOfMemoryBudget(n, 0, self.limit, f"a block of shape {array.shape}")
+        lock = self._lock
+        with lock:
+            if self.closed:
+                raise OOCError("the memory manager is closed")
+            self._reserve(n)
+        try:
+            data = np.array(array, order="C", copy=True)
+        except BaseException:
+            with lock:
+                self._unreserve(n)
+            raise
+        with lock:
+            b.data = data
+            b.state = RESIDENT
+            b.dirty = True
+            self._ring.add_resident(b)
+            self._c.blocks += 1
+            self._c.materialized += 1
         return b
 
     def _adopt(self, b: Block, array: np.ndarray) -> None:
@@ -273,8 +309,14 @@ class MemoryManager:
         return sum(b.nbytes for b in self._ring if b.pins)
 
     # -- pinning -----------------------------------------------------------------------------
-    def _pin(self, b: Block, const: bool) -> np.ndarray:
-        """Pin ``b`` and return its array (fast path for a resident block)."""
+    def _pin(self, b: Block, const: bool, discard: bool = False) -> np.ndarray:
+        """Pin ``b`` and return its array (fast path for a resident block).
+
+        With ``discard`` the caller overwrites the whole block: an absent block gets an
+        uninitialised buffer instead of being read.
+        """
+        if discard:
+            return self._pin_slow(b, False, True)
         with self._lock:
             if b.state == RESIDENT:
                 b.pins += 1
@@ -307,7 +349,7 @@ class MemoryManager:
         else:
             self._ring.access(b)
 
-    def _pin_slow(self, b: Block, const: bool) -> np.ndarray:
+    def _pin_slow(self, b: Block, const: bool, discard: bool = False) -> np.ndarray:
         c = self._c
         counted = False
         with self._lock:
@@ -326,15 +368,17 @@ class MemoryManager:
                     self._wait()
                     continue
                 n = b.nbytes
-                if not _stored(b):
-                    # Never written and no source: materialise the fill here, no I/O.
+                if discard or not _stored(b):
+                    # Never written and no source, or about to be overwritten: materialise
+                    # the fill (or an empty buffer) here, without I/O.
                     self._ring.access(b)
                     self._reserve(n)
                     if b.state != ABSENT:
                         self._unreserve(n)
                         continue
                     try:
-                        b.data = (b.origin or ZEROS).load(b.okey, b.shape, b.dtype)
+                        b.data = (np.empty(b.shape, b.dtype) if discard
+                                  else (b.origin or ZEROS).load(b.okey, b.shape, b.dtype))
                     except BaseException:
                         self._unreserve(n)
                         raise
@@ -361,6 +405,7 @@ class MemoryManager:
                 c.pending_in_bytes += n
                 self._pump()  # start loading the blocks predicted next while we read
                 break
+        t0 = self._clock()
         try:
             data = self._load(b)
         except BaseException:
@@ -372,6 +417,7 @@ class MemoryManager:
                 self._cond.notify_all()
             raise
         with self._lock:
+            c.demand_load_seconds += self._clock() - t0
             c.pending_in_bytes -= n
             b.data = data
             b.ro = None
@@ -416,10 +462,12 @@ class MemoryManager:
     def _wait(self) -> None:
         self._waiters += 1
         self._c.waits += 1
+        t0 = self._clock()
         try:
             self._cond.wait(_WAIT_S)
         finally:
             self._waiters -= 1
+            self._c.wait_seconds += self._clock() - t0
 
     def _unreserve(self, n: int) -> None:
         self._c.resident_bytes -= n
@@ -676,9 +724,16 @@ class ManagedPtr:
             Default :func:`ooc.get_manager`.
         """
         array = np.asarray(array)
-        p = cls(array.shape, array.dtype, manager=manager, _origin=_UNSET)
-        p._m._adopt(p._b, array)
-        return p
+        if array.dtype.hasobject:
+            raise TypeError(f"dtype {array.dtype} holds Python objects; managed blocks hold "
+                            f"raw bytes")
+        m = manager if manager is not None else get_manager()
+        self = cls.__new__(cls)
+        self._b = None
+        self._m = m
+        self._lock = m._lock
+        self._b = m._new_resident(array)
+        return self
 
     @property
     def shape(self) -> tuple[int, ...]:

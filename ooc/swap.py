@@ -44,7 +44,8 @@ class FileSwap:
     Parameters
     ----------
     swap_dir : str, optional
-        Where the private swap directory is made; default the system temporary directory.
+        Where the private swap directory is made; default ``SPHOOC_SWAP_DIR`` or the
+        system temporary directory.
     swap_limit : int, optional
         Hard cap of the swap size in bytes; default the free disk space.
     swap_size : int, optional
@@ -66,7 +67,9 @@ class FileSwap:
                  reclaim: Callable[[int], int] | None = None) -> None:
         if not (policy in ("fail", "extend") or callable(policy)):
             raise ValueError(f'swap_policy must be "fail", "extend" or a callable, got {policy!r}')
-        parent = swap_dir if swap_dir is not None else tempfile.gettempdir()
+        if swap_dir is None:
+            swap_dir = os.environ.get("SPHOOC_SWAP_DIR") or tempfile.gettempdir()
+        parent = swap_dir
         if not os.path.isdir(parent):
             raise FileNotFoundError(f"swap_dir {parent!r} is not a directory")
         self.policy = policy

@@ -232,3 +232,18 @@ def test_virtual_source(make_manager):
         b[0]
     with pytest.raises(TypeError, match="shape"):
         ooc.ManagedArray.from_source(object())
+
+
+def test_whole_block_assignment_reads_nothing(make_manager):
+    m = make_manager(32 * KIB, preemptive_fraction=0)
+    x = np.arange(16_000, dtype=np.float64)  # 128 KiB in blocks of 8 KiB
+    a = ooc.ManagedArray.from_numpy(x, block_rows=1000, manager=m)
+    m.reset_counters()
+    a[1000:9000] = -x[1000:9000]  # eight whole blocks, most of them in swap
+    assert m.stats()["bytes_read"] == 0
+    a[500:1500] = 7  # partial blocks are read first
+    assert m.stats()["bytes_read"] > 0
+    y = x.copy()
+    y[1000:9000] *= -1
+    y[500:1500] = 7
+    np.testing.assert_array_equal(a.to_numpy(), y)

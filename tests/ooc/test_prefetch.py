@@ -8,6 +8,7 @@ import pytest
 import ooc
 from ooc._block import RESIDENT, Block
 from ooc.prefetch import CyclicStrategy, IOPool, PreemptiveBudget
+from ooc.swap import FileSwap
 
 KIB = 1024
 
@@ -178,3 +179,36 @@ def test_no_prefetch_when_fraction_is_zero(make_manager):
     s = m.stats()
     assert s["preemptive_loads"] == 0 and s["misses"] >= a.n_blocks - 16
     assert all(b.state != RESIDENT or not b.preemptive for b in m._ring)
+
+
+class _SlowSwap(FileSwap):
+    """A swap whose reads take a fixed extra time, like a slow disk."""
+
+    delay = 0.002
+
+    def read(self, extents, out):
+        import time
+
+        time.sleep(self.delay)
+        return super().read(extents, out)
+
+
+@pytest.mark.parametrize("fraction", [0.0, 0.2])
+def test_prefetch_hides_read_latency(fraction, tmp_path):
+    import time
+
+    swap = _SlowSwap(str(tmp_path))
+    with ooc.MemoryManager("512KiB", preemptive_fraction=fraction, swap=swap) as m:
+        a = ooc.ManagedArray.from_numpy(np.ones(1 << 18), block_bytes="16KiB", manager=m)
+        m.reset_counters()
+        for i in range(a.n_blocks):
+            with ooc.adhere_to(a.block(i), const=True):
+                time.sleep(_SlowSwap.delay)  # compute about as long as a read
+        s = m.stats()
+    assert swap.closed
+    if fraction:
+        assert s["hit_ratio"] >= 0.9 and s["misses"] <= 0.1 * a.n_blocks, s
+        assert s["demand_load_seconds"] < 0.1 * a.n_blocks * _SlowSwap.delay, s
+    else:
+        assert s["misses"] >= a.n_blocks - 32 and s["preemptive_hits"] == 0
+        assert s["demand_load_seconds"] >= 0.9 * s["misses"] * _SlowSwap.delay
