@@ -32,6 +32,7 @@ from .swap import FileSwap, SwapPolicy
 __all__ = ["AdhereTo", "ManagedPtr", "MemoryManager", "adhere_to", "ingredients"]
 
 _AHEAD_WALK = 64  # how far past the active block the prefetcher looks for absent blocks
+_SMALL_COPY = 256 << 10  # new blocks up to this size are copied in under the lock
 _WAIT_S = 0.5  # waits re-check their condition at least this often (no lost wake-ups)
 
 
@@ -236,6 +237,14 @@ class MemoryManager:
             if self.closed:
                 raise OOCError("the memory manager is closed")
             self._reserve(n)
+            if n <= _SMALL_COPY:  # copying is cheaper than taking the lock twice more
+                try:
+                    b.data = np.array(array, order="C", copy=True)
+                except BaseException:
+                    self._unreserve(n)
+                    raise
+                self._finish_resident(b)
+                return b
         try:
             data = np.array(array, order="C", copy=True)
         except BaseException:
@@ -244,12 +253,16 @@ class MemoryManager:
             raise
         with lock:
             b.data = data
-            b.state = RESIDENT
-            b.dirty = True
-            self._ring.add_resident(b)
-            self._c.blocks += 1
-            self._c.materialized += 1
+            self._finish_resident(b)
         return b
+
+    def _finish_resident(self, b: Block) -> None:
+        b.state = RESIDENT
+        b.dirty = True
+        self._ring.add_resident(b)
+        c = self._c
+        c.blocks += 1
+        c.materialized += 1
 
     def _adopt(self, b: Block, array: np.ndarray) -> None:
         """Give a new block a copy of ``array`` as its resident content."""

@@ -30,6 +30,22 @@ SwapPolicy = str | Callable[[int, int, str], bool | int]
 _EXTEND_STEP = 64 << 20  # grow the swap by at least this much, to keep extensions rare
 
 
+def _transfer(extents: list[Extent], array: np.ndarray,
+              call: Callable[[memoryview, int], int]) -> int:
+    """Move an array's bytes to or from its extents, one system call per piece, until
+    each piece is complete (short reads and writes are retried)."""
+    if not array.flags.c_contiguous:
+        raise ValueError("swap I/O needs a C-contiguous array")
+    view = memoryview(array.reshape(-1).view(np.uint8))
+    pos = 0
+    for offset, length in extents:
+        done = 0
+        while done < length:
+            done += call(view[pos + done:pos + length], offset + done)
+        pos += length
+    return pos
+
+
 def _remove(fd: int, path: str, directory: str) -> None:
     with contextlib.suppress(OSError):
         os.close(fd)
@@ -154,35 +170,26 @@ class FileSwap:
     # -- I/O -------------------------------------------------------------------------------
     def write(self, extents: list[Extent], data: np.ndarray) -> int:
         """Write a C-contiguous array into its extents; returns the bytes written."""
-        view = memoryview(data.reshape(-1).view(np.uint8))
-        pos = 0
-        for offset, length in extents:
-            done = 0
-            while done < length:
-                try:
-                    n = os.pwritev(self._fd, [view[pos + done:pos + length]], offset + done)
-                except OSError as error:
-                    if error.errno in (errno.ENOSPC, errno.EDQUOT, errno.EFBIG):
-                        raise SwapFullError(self.directory, length - done, 0,
-                                            os.strerror(error.errno)) from error
-                    raise
-                done += n
-            pos += length
-        return pos
+        return _transfer(extents, data, self._pwrite)
 
     def read(self, extents: list[Extent], out: np.ndarray) -> int:
         """Read extents into a C-contiguous array; returns the bytes read."""
-        view = memoryview(out.reshape(-1).view(np.uint8))
-        pos = 0
-        for offset, length in extents:
-            done = 0
-            while done < length:
-                n = os.preadv(self._fd, [view[pos + done:pos + length]], offset + done)
-                if n == 0:
-                    raise OSError(f"swap file {self.path} ends before offset {offset + done}")
-                done += n
-            pos += length
-        return pos
+        return _transfer(extents, out, self._pread)
+
+    def _pwrite(self, view: memoryview, offset: int) -> int:
+        try:
+            return os.pwritev(self._fd, [view], offset)
+        except OSError as error:
+            if error.errno in (errno.ENOSPC, errno.EDQUOT, errno.EFBIG):
+                raise SwapFullError(self.directory, len(view), 0,
+                                    os.strerror(error.errno)) from error
+            raise
+
+    def _pread(self, view: memoryview, offset: int) -> int:
+        n = os.preadv(self._fd, [view], offset)
+        if n == 0:
+            raise OSError(f"swap file {self.path} ends before offset {offset}")
+        return n
 
     def close(self) -> None:
         """Remove the swap file and its directory."""
