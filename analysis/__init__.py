@@ -1,23 +1,79 @@
-"""Snapshots, units, selections, halos, profiles, power spectra and the command line."""
+"""Snapshots, units, selections, halos, profiles, power spectra and the command line.
 
+>>> import analysis, astropy.units as u                                # doctest: +SKIP
+>>> snap = analysis.load("snap_010.hdf5")                              # doctest: +SKIP
+>>> hot = snap.gas[snap.gas["Temperature"] > 1e6 * u.K]                # doctest: +SKIP
+>>> hot.select(analysis.Sphere([25e3, 25e3, 25e3], 500))["Density"].to("Msun/kpc^3")
+"""
+
+from analysis import sph
+
+# Halos, profiles and power spectra build on the snapshot layer above.
+from analysis.halos import (
+    FoFCatalogue,
+    HaloRegion,
+    RowFilter,
+    fof,
+    group_particles,
+    halo_region,
+    potential_minimum_centre,
+    select_halo,
+    shrinking_sphere_centre,
+    spherical_overdensity,
+)
 from analysis.io import detect_format
+from analysis.io.catalogue import CatalogueField, CatalogueTable, GroupCatalogue, load_catalogue
+from analysis.power import WINDOW_ORDERS, PowerSpectrum, kinetic_power_spectrum, power_spectrum
+from analysis.profiles import (
+    Profile,
+    circular_velocity,
+    density_profile,
+    radial_bins,
+    radial_distances,
+    radial_profile,
+)
 from analysis.select import Box, Cylinder, Mask, Slab, Sphere, parse_expression
 from analysis.snapshot import SPECIES, Field, Snapshot, Species, load
 from analysis.units import CodeUnits, FieldUnit
 
 __all__ = [
     "SPECIES",
+    "WINDOW_ORDERS",
     "Box",
+    "CatalogueField",
+    "CatalogueTable",
     "CodeUnits",
     "Cylinder",
     "Field",
     "FieldUnit",
+    "FoFCatalogue",
+    "GroupCatalogue",
+    "HaloRegion",
     "Mask",
+    "PowerSpectrum",
+    "Profile",
+    "RowFilter",
     "Slab",
     "Snapshot",
     "Species",
     "Sphere",
+    "circular_velocity",
+    "density_profile",
     "detect_format",
+    "fof",
+    "group_particles",
+    "halo_region",
+    "kinetic_power_spectrum",
     "load",
+    "load_catalogue",
     "parse_expression",
+    "potential_minimum_centre",
+    "power_spectrum",
+    "radial_bins",
+    "radial_distances",
+    "radial_profile",
+    "select_halo",
+    "shrinking_sphere_centre",
+    "sph",
+    "spherical_overdensity",
 ]
