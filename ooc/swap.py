@@ -76,11 +76,14 @@ class FileSwap:
     reclaim : callable, optional
         ``reclaim(nbytes) -> int`` frees swap copies that are not needed (const copies of
         resident blocks); asked before the policy.
+    drop_cache : bool
+        Advise the kernel to drop the page cache of swap data after each transfer, so
+        swapped blocks do not also sit in the page cache.
     """
 
     def __init__(self, swap_dir: str | None = None, swap_limit: int | None = None,
                  swap_size: int | None = None, policy: SwapPolicy = "fail",
-                 reclaim: Callable[[int], int] | None = None) -> None:
+                 reclaim: Callable[[int], int] | None = None, drop_cache: bool = True) -> None:
         if not (policy in ("fail", "extend") or callable(policy)):
             raise ValueError(f'swap_policy must be "fail", "extend" or a callable, got {policy!r}')
         if swap_dir is None:
@@ -90,6 +93,7 @@ class FileSwap:
             raise FileNotFoundError(f"swap_dir {parent!r} is not a directory")
         self.policy = policy
         self.swap_limit = swap_limit
+        self.drop_cache = drop_cache and hasattr(os, "posix_fadvise")
         self._reclaim = reclaim
         self.directory = tempfile.mkdtemp(prefix="sphooc-swap-", dir=parent)  # mode 0700
         self.path = os.path.join(self.directory, "swap.0")
@@ -170,11 +174,23 @@ class FileSwap:
     # -- I/O -------------------------------------------------------------------------------
     def write(self, extents: list[Extent], data: np.ndarray) -> int:
         """Write a C-contiguous array into its extents; returns the bytes written."""
-        return _transfer(extents, data, self._pwrite)
+        n = _transfer(extents, data, self._pwrite)
+        self._drop_cache(extents)
+        return n
 
     def read(self, extents: list[Extent], out: np.ndarray) -> int:
         """Read extents into a C-contiguous array; returns the bytes read."""
-        return _transfer(extents, out, self._pread)
+        n = _transfer(extents, out, self._pread)
+        self._drop_cache(extents)
+        return n
+
+    def _drop_cache(self, extents: list[Extent]) -> None:
+        # The block now lives in our buffer (read) or is on its way to disk (write): its
+        # page-cache copy would only double the memory charged to this process's cgroup.
+        # DONTNEED drops clean pages now and starts write-back of dirty ones.
+        if self.drop_cache:
+            for offset, length in extents:
+                os.posix_fadvise(self._fd, offset, length, os.POSIX_FADV_DONTNEED)
 
     def _pwrite(self, view: memoryview, offset: int) -> int:
         try:
