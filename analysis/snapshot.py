@@ -247,6 +247,23 @@ class Snapshot:
     def __getitem__(self, key: Any) -> Snapshot:
         return self.select(key)
 
+    def close(self) -> None:
+        """Close the open file handles of this snapshot (they reopen on the next read).
+
+        Needed only before the files are rewritten in the same process: HDF5 refuses
+        to open for writing a file that is open for reading.
+        """
+        from analysis.io._sources import close_hdf5
+
+        for path in self.data.files:
+            close_hdf5(path)
+
+    def __enter__(self) -> Snapshot:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
     def __repr__(self) -> str:
         counts = ", ".join(f"type {t}: {n}" for t, n in self.counts().items())
         return f"<{type(self).__name__} {self.path} ({self.format}) {counts}>"

@@ -134,6 +134,13 @@ def read_sphooc(path: Path, budget: int) -> tuple[float, int, dict]:
 
 def child(args: argparse.Namespace) -> None:
     """One cold pass in this process; prints a JSON line."""
+    # Imports (astropy, numba caches, ...) are not part of the read: do them first.
+    import h5py  # noqa: F401
+    import numpy  # noqa: F401
+
+    if args.mode == "sphooc":
+        import analysis  # noqa: F401
+        import ooc  # noqa: F401
     cold = drop_caches()
     start = time.perf_counter()
     extra: dict = {}

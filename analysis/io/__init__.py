@@ -64,8 +64,8 @@ def read_snapshot_data(path: str | Path, code_units: CodeUnits | None = None) ->
     path : str or Path
         A file of the snapshot, or the stem of a multi-file set.
     code_units : CodeUnits, optional
-        Code units for formats that do not store them (Gadget binary); ignored by HDF5
-        files that carry their own.
+        Code units where the file does not store them (Gadget binary, Gadget HDF5
+        fields without unit attributes); an error for SWIFT files.
 
     Returns
     -------
@@ -75,11 +75,5 @@ def read_snapshot_data(path: str | Path, code_units: CodeUnits | None = None) ->
     first = first_file(path)
     kind = detect_format(first)
     if kind == "hdf5":
-        data = read_hdf5_snapshot(first)
-        if code_units is not None and data.format == "gadget-hdf5":
-            raise ValueError(
-                f"file {first}: HDF5 snapshots carry their own units; code_units is only "
-                "for Gadget binary files"
-            )
-        return data
+        return read_hdf5_snapshot(first, code_units)
     return read_binary_snapshot(first, code_units)

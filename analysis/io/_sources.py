@@ -9,6 +9,7 @@ re-opens its file on demand.
 
 from __future__ import annotations
 
+import os
 import threading
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -57,9 +58,18 @@ class RowSource:
 
 
 # One open h5py handle per (process, path), shared by all sources of that file; h5py
-# serialises access to the library anyway. Handles are dropped on pickling.
-_HDF5_HANDLES: dict[str, h5py.File] = {}
+# serialises access to the library anyway. Handles are dropped on pickling. A handle is
+# reopened when the file on disk changed (inode, size or mtime), never read stale.
+_HDF5_HANDLES: dict[str, tuple[tuple[int, int, int], h5py.File]] = {}
 _HDF5_LOCK = threading.Lock()
+
+
+def _signature(key: str) -> tuple[int, int, int]:
+    try:
+        info = os.stat(key)
+    except OSError as error:
+        raise OSError(f"file {key}: cannot be read: {error}") from error
+    return info.st_ino, info.st_size, info.st_mtime_ns
 
 
 def open_hdf5(path: str | Path) -> h5py.File:
@@ -76,16 +86,20 @@ def open_hdf5(path: str | Path) -> h5py.File:
         An open handle shared by every caller in this process.
     """
     key = str(Path(path).resolve())
+    signature = _signature(key)
     with _HDF5_LOCK:
-        handle = _HDF5_HANDLES.get(key)
-        if handle is None or not handle.id.valid:
-            try:
-                handle = h5py.File(key, "r")
-            except OSError as error:
-                raise OSError(
-                    f"file {key}: cannot be opened as HDF5 (truncated or corrupt?): {error}"
-                ) from error
-            _HDF5_HANDLES[key] = handle
+        cached = _HDF5_HANDLES.get(key)
+        if cached is not None and cached[0] == signature and cached[1].id.valid:
+            return cached[1]
+        if cached is not None and cached[1].id.valid:
+            cached[1].close()
+        try:
+            handle = h5py.File(key, "r")
+        except OSError as error:
+            raise OSError(
+                f"file {key}: cannot be opened as HDF5 (truncated or corrupt?): {error}"
+            ) from error
+        _HDF5_HANDLES[key] = (signature, handle)
         return handle
 
 
@@ -99,9 +113,9 @@ def close_hdf5(path: str | Path) -> None:
     """
     key = str(Path(path).resolve())
     with _HDF5_LOCK:
-        handle = _HDF5_HANDLES.pop(key, None)
-    if handle is not None and handle.id.valid:
-        handle.close()
+        cached = _HDF5_HANDLES.pop(key, None)
+        if cached is not None and cached[1].id.valid:
+            cached[1].close()
 
 
 class HDF5DatasetSource(RowSource):

@@ -217,13 +217,16 @@ def _check_set(infos: list[_FileInfo]) -> None:
         )
 
 
-def read_hdf5_snapshot(path: Path) -> SnapshotData:
+def read_hdf5_snapshot(path: Path, code_units: CodeUnits | None = None) -> SnapshotData:
     """Describe a Gadget or SWIFT HDF5 snapshot (any file of a multi-file set).
 
     Parameters
     ----------
     path : Path
         An existing file of the snapshot.
+    code_units : CodeUnits, optional
+        Code units for Gadget fields without unit attributes, in place of the
+        file's ``UnitLength_in_cm`` etc. (or Gadget's defaults where it has none).
 
     Returns
     -------
@@ -243,7 +246,10 @@ def read_hdf5_snapshot(path: Path) -> SnapshotData:
     infos = [first if Path(p).resolve() == Path(path).resolve() else _FileInfo(p) for p in paths]
     _check_set(infos)
     head = infos[0]
-    code_units = _code_units(head)
+    if code_units is not None and head.swift:
+        raise ValueError(f"file {head.path}: SWIFT files carry their units; code_units is "
+                         "only for Gadget files without them")
+    code_units = code_units or _code_units(head)
 
     if head.swift:
         scale_factor = _scalar(
@@ -270,7 +276,13 @@ def read_hdf5_snapshot(path: Path) -> SnapshotData:
         scale_factor = _scalar(head.header.get("Time"), 1.0) if cosmological else 1.0
         hubble = _scalar(head.header.get("HubbleParam", head.parameters.get("HubbleParam")), 1.0)
         hubble = hubble or 1.0
-        periodic = "PERIODIC" in head.config if head.config is not None else True
+        if head.config is not None and "NTYPES" in head.config:
+            # Gadget-4 says PERIODIC when the box is periodic.
+            periodic = "PERIODIC" in head.config
+        else:
+            # Gadget-2/3 and Arepo boxes are periodic unless built reflective.
+            config = head.config or {}
+            periodic = not any(f"REFLECTIVE_{axis}" in config for axis in "XYZ")
         kernel_name, gamma = "cubic_spline", 1.0
         file_format = "gadget-hdf5"
 

@@ -271,3 +271,45 @@ def test_multi_file_field_missing_in_one_file(tmp_path):
         del f["PartType0/Density"]
     with pytest.raises(ValueError, match=r"m\.1\.hdf5.*PartType0/Density is missing"):
         analysis.load(paths[0])
+
+
+def test_rewritten_file_is_not_read_stale(tmp_path):
+    rng = np.random.default_rng(13)
+    path = tmp_path / "again.hdf5"
+    first = particles(rng, {1: 40})
+    write_gadget_hdf5(path, first)
+    snap = analysis.load(path)
+    np.testing.assert_array_equal(np.asarray(snap.dm["Coordinates"]), first[1]["Coordinates"])
+    snap.close()  # HDF5 will not open a file for writing that is open for reading
+    second = particles(rng, {1: 40})
+    write_gadget_hdf5(path, second)
+    with analysis.load(path) as again:
+        np.testing.assert_array_equal(
+            np.asarray(again.dm["Coordinates"]), second[1]["Coordinates"]
+        )
+
+
+def test_arepo_style_config_is_periodic_unless_reflective(tmp_path):
+    path = tmp_path / "arepo.hdf5"
+    write_gadget_hdf5(path, particles(np.random.default_rng(14), {0: 5}))
+    with h5py.File(path, "a") as f:
+        del f["Config"]
+        f.create_group("Config").attrs["VORONOI"] = np.bytes_(b"")
+    assert analysis.load(path).periodic
+    with h5py.File(path, "a") as f:
+        f["Config"].attrs["REFLECTIVE_X"] = np.bytes_(b"")
+    assert not analysis.load(path).periodic
+
+
+def test_code_units_override_for_fields_without_attributes(tmp_path):
+    path = tmp_path / "plain.hdf5"
+    fields = particles(np.random.default_rng(15), {1: 5})
+    write_gadget_hdf5(path, fields, mass_table=[0, 1, 0, 0, 0, 0], unit_attributes=False)
+    units = analysis.CodeUnits(length_cm=3.085678e24)
+    snap = analysis.load(path, code_units=units)
+    np.testing.assert_allclose(snap.dm["Coordinates"].to("cm").value,
+                               fields[1]["Coordinates"] * 3.085678e24 * 0.5 / 0.7, rtol=1e-6)
+    swift = tmp_path / "swift.hdf5"
+    write_swift_hdf5(swift, {0: {"ParticleIDs": np.arange(3, dtype=np.uint64)}})
+    with pytest.raises(ValueError, match="SWIFT files carry their units"):
+        analysis.load(swift, code_units=units)
