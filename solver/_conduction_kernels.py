@@ -63,7 +63,8 @@ def _pair_coefficient(dw, i, j, positions, box, periodic, hsml, volume, tensors,
         + azz * dz * dz
         + 2.0 * (axy * dx * dy + axz * dx * dz + ayz * dy * dz)
     ) / r2
-    return -dt * volume[i] * volume[j] * projection * gradient
+    # Products grouped so that K_ij and K_ji round identically.
+    return -dt * (volume[i] * volume[j]) * (projection * gradient)
 
 
 @numba.njit(parallel=True)
