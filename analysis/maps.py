@@ -84,6 +84,9 @@ def _parse_axis(axis: int | str) -> int:
 def box_of(species: Any) -> np.ndarray:
     """The region to map by default: the periodic box, else the particles' extent.
 
+    The extent includes each particle's kernel support (where smoothing lengths exist),
+    so that no particle's mass spills over the edge of the map.
+
     Parameters
     ----------
     species : analysis.Species
@@ -98,10 +101,14 @@ def box_of(species: Any) -> np.ndarray:
         return np.stack([np.zeros(3), np.asarray(species.box_size, dtype=np.float64)], axis=1)
     low = np.full(3, np.inf)
     high = np.full(3, -np.inf)
-    for _, _, block in species["Coordinates"].iter_blocks():
-        if len(block):
-            low = np.minimum(low, block.min(axis=0))
-            high = np.maximum(high, block.max(axis=0))
+    names = ["Coordinates"] + (["SmoothingLength"] if "SmoothingLength" in species else [])
+    for chunk in species.iter_chunks(names):
+        positions = chunk["Coordinates"]
+        if not len(positions):
+            continue
+        support = chunk.get("SmoothingLength", np.zeros(len(positions)))[:, None]
+        low = np.minimum(low, (positions - support).min(axis=0))
+        high = np.maximum(high, (positions + support).max(axis=0))
     if not np.all(np.isfinite(low)):
         raise ValueError(f"snapshot {species.path}: no particles of type {species.number} to map")
     # A little margin so that particles on the upper face count (the box is half open).
