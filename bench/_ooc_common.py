@@ -19,8 +19,11 @@ from collections.abc import Iterator
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-if str(ROOT) not in sys.path:
-    sys.path.insert(0, str(ROOT))
+# SPHOOC_CODE_ROOT: measure an exported snapshot of the project (a directory holding
+# ``ooc/`` and a ``.commit`` file) rather than the working tree, which may change mid-run.
+CODE_ROOT = Path(os.environ.get("SPHOOC_CODE_ROOT", ROOT))
+if str(CODE_ROOT) not in sys.path:
+    sys.path.insert(0, str(CODE_ROOT))
 
 OUT = ROOT / "bench" / "out"
 DATA = OUT / "ooc_data"  # big scratch files (git-ignored), deleted at the end of a run
@@ -147,8 +150,26 @@ def save_json(script: str, payload: dict) -> Path:
     """Write a run's figures to ``bench/out/<script>.json``; returns the path."""
     OUT.mkdir(parents=True, exist_ok=True)
     path = OUT / f"{script}.json"
+    payload = dict(payload, code=code_version())
     path.write_text(json.dumps(payload, indent=1, default=str))
     return path
+
+
+def code_version() -> dict[str, str]:
+    """The commit and a hash of the uncommitted changes to ``ooc/`` the run measured."""
+    import hashlib
+
+    def git(*args: str) -> str:
+        res = subprocess.run(["git", "-C", str(ROOT), *args], capture_output=True, text=True)
+        return res.stdout
+
+    if CODE_ROOT != ROOT:
+        commit = CODE_ROOT / ".commit"
+        return {"code_root": str(CODE_ROOT),
+                "head": commit.read_text().strip() if commit.exists() else "unknown"}
+    diff = git("diff", "HEAD", "--", "ooc")
+    return {"head": git("rev-parse", "--short", "HEAD").strip(),
+            "ooc_uncommitted": hashlib.sha1(diff.encode()).hexdigest()[:10] if diff else "none"}
 
 
 def memory_line(baseline: dict[str, int] | None = None) -> dict[str, int]:
