@@ -128,15 +128,8 @@ class Negate(Expr):
 
 
 @dataclass(frozen=True)
-class Compare(Expr):
+class Compare(BinOp):
     """A comparison; Quantities are compared after unit conversion."""
-
-    op: str
-    left: Expr
-    right: Expr
-
-    def names(self) -> set[str]:
-        return self.left.names() | self.right.names()
 
     def evaluate(self, env: dict[str, Any]) -> Any:
         left, right = self.left.evaluate(env), self.right.evaluate(env)
@@ -148,9 +141,6 @@ class Compare(Expr):
             return np.asarray(_COMPARE[self.op](left, right))
         except u.UnitConversionError as error:
             raise u.UnitConversionError(f"in {self}: {error}") from error
-
-    def __str__(self) -> str:
-        return f"({self.left} {self.op} {self.right})"
 
 
 @dataclass(frozen=True)

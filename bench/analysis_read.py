@@ -7,7 +7,7 @@ Run as root (the page cache is dropped before every pass) from the project root:
 It writes a Gadget-4 style HDF5 snapshot whose ``PartType1/Coordinates`` alone (float32,
 contiguous) holds ``--size`` bytes into ``--data``, then runs each reader in a
 child process inside a memory cgroup of budget + 128 MiB
-(``../shared/tools/memcap``), cold cache:
+(``../shared/tools/memcap``; ``--headroom`` sets the margin), cold cache:
 
 * ``h5py``: ``Dataset.read_direct`` of 4 MiB row blocks into one reused buffer, summed;
 * ``sphooc``: ``analysis.load(path, manager=MemoryManager(budget))`` and
@@ -16,57 +16,21 @@ child process inside a memory cgroup of budget + 128 MiB
 Both sums must agree. It prints throughput (field bytes / wall time), the ratio
 sphooc / h5py, each child's ``RssAnon`` and ``VmHWM`` and memcap's peak charged memory,
 and deletes the file at the end unless ``--keep``. Figures go to
-``bench/out/analysis_read.json``.
+``bench/out/analysis_read_<size>_cap<limit>.json``.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
-import os
-import re
 import subprocess
 import sys
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-
-MEMCAP = ROOT.parent / "shared" / "tools" / "memcap"
-OUT = ROOT / "bench" / "out"
-MiB = 1 << 20
-_SIZE = re.compile(r"^([0-9]+)\s*([KMGT]?)(i?B)?$", re.IGNORECASE)
-
-
-def size_arg(text: str) -> int:
-    """Bytes of a size such as ``8GiB`` or ``512M`` (binary units)."""
-    match = _SIZE.match(text.strip())
-    if match is None:
-        raise argparse.ArgumentTypeError(f"not a size: {text!r}")
-    return int(match.group(1)) << (10 * " KMGT".index(match.group(2).upper() or " "))
-
-
-def status() -> dict[str, int]:
-    """``RssAnon`` and ``VmHWM`` of this process, bytes."""
-    out = {}
-    with open("/proc/self/status") as f:
-        for line in f:
-            key, _, rest = line.partition(":")
-            if key in ("RssAnon", "VmHWM"):
-                out[key] = int(rest.split()[0]) * 1024
-    return out
-
-
-def drop_caches() -> bool:
-    """Write back and drop the page cache (root only)."""
-    os.sync()
-    try:
-        with open("/proc/sys/vm/drop_caches", "w") as f:
-            f.write("3\n")
-    except OSError:
-        return False
-    return True
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _ooc_common import MEMCAP, OUT, MiB, drop_caches, size_arg
+from _ooc_common import proc_status as status
 
 
 def prepare(path: Path, size: int) -> int:
@@ -160,6 +124,8 @@ def main() -> None:
     parser.add_argument("--budget", type=size_arg, default=size_arg("1GiB"))
     parser.add_argument("--data", type=Path, default=OUT / "analysis_data")
     parser.add_argument("--keep", action="store_true", help="keep the snapshot file")
+    parser.add_argument("--headroom", type=size_arg, default=size_arg("128MiB"),
+                        help="memory cgroup limit above the budget (interpreter, page cache)")
     parser.add_argument("--repeat", type=int, default=1, help="passes per reader")
     parser.add_argument("--child", choices=("h5py", "sphooc"), dest="mode")
     parser.add_argument("--path", type=Path)
@@ -174,7 +140,7 @@ def main() -> None:
         n = prepare(path, args.size)
         print(f"wrote {path} ({path.stat().st_size / 1e9:.2f} GB, {n} particles) "
               f"in {time.perf_counter() - start:.0f} s", flush=True)
-    cap = f"{(args.budget + 128 * MiB) // MiB}M"
+    cap = f"{(args.budget + args.headroom) // MiB}M"
     results = []
     try:
         for _ in range(args.repeat):
@@ -201,6 +167,7 @@ def main() -> None:
         "file_GB": round(args.size / 1e9, 2),
         "field_GB": round(results[0]["bytes"] / 1e9, 2),
         "budget_MiB": args.budget // MiB,
+        "memcap_MiB": (args.budget + args.headroom) // MiB,
         "h5py_GBps": round(best["h5py"]["GBps"], 3),
         "sphooc_GBps": round(best["sphooc"]["GBps"], 3),
         "ratio": round(ratio, 3),
@@ -212,7 +179,8 @@ def main() -> None:
         "runs": results,
     }
     OUT.mkdir(parents=True, exist_ok=True)
-    (OUT / "analysis_read.json").write_text(json.dumps(summary, indent=1))
+    name = f"analysis_read_{args.size // (1 << 30)}GiB_cap{(args.budget + args.headroom) // MiB}M"
+    (OUT / f"{name}.json").write_text(json.dumps(summary, indent=1))
     print(json.dumps({k: v for k, v in summary.items() if k != "runs"}, indent=1))
 
 
