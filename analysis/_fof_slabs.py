@@ -151,13 +151,28 @@ class _Buckets:
         else:
             self.parts[slab].append(records)
 
+    def flush(self) -> None:
+        """Write the files out and drop them from the page cache (read back once, later).
+
+        Dirty page cache counts against a memory cgroup; without this, gigabytes of
+        records written in the partition pass could push a capped process over.
+        """
+        for handle in self.files:
+            handle.flush()
+            os.fsync(handle.fileno())
+            if hasattr(os, "posix_fadvise"):
+                os.posix_fadvise(handle.fileno(), 0, 0, os.POSIX_FADV_DONTNEED)
+
     def take(self, slab: int) -> np.ndarray:
         """All records of one slab (in increasing particle index), then forgets them."""
         if self.files:
             handle = self.files[slab]
             handle.close()
             path = Path(handle.name)
-            records = np.fromfile(path, dtype=self.dtype)
+            with open(path, "rb") as source:
+                records = np.fromfile(source, dtype=self.dtype)
+                if hasattr(os, "posix_fadvise"):
+                    os.posix_fadvise(source.fileno(), 0, 0, os.POSIX_FADV_DONTNEED)
             path.unlink()
             return records
         parts, self.parts[slab] = self.parts[slab], []
@@ -267,6 +282,7 @@ def fof_slabs(
     buckets = _Buckets(n_bounds, dtype, scratch)
     try:
         _partition(positions, n, block_rows, bounds, absolute, box, buckets)
+        buckets.flush()
         group_ids, n_groups = _link_slabs(buckets, bounds, absolute, box, min_members, store,
                                           output_bounds)
     finally:
@@ -338,8 +354,11 @@ def _link_slabs(
         # Gathered in increasing particle order: the kept indices are sorted.
         indices = slab_index[core_kept]
         kept_cuts.append(np.searchsorted(indices, output_bounds))
-        kept_index.append(store.keep(indices))
-        kept_label.append(store.keep(particle_labels[core_kept]))
+        # 32-bit where they fit: these lists are the bulk of what is kept between passes.
+        index_type = np.int32 if output_bounds[-1] < 2**31 else np.int64
+        kept_index.append(store.keep(indices.astype(index_type)))
+        # Fewer labels than particles: the same type fits them.
+        kept_label.append(store.keep(particle_labels[core_kept].astype(index_type)))
         ghosts = np.nonzero(~slab_core & (particle_labels >= 0))[0]
         ghost_particles.append(slab_index[ghosts])
         ghost_labels.append(particle_labels[ghosts])
