@@ -441,21 +441,35 @@ class Field:
         return values if dtype is None else values.astype(dtype, copy=False)
 
     def __getitem__(self, key: Any) -> np.ndarray:
+        """Rows of the selection by int, slice, index array or boolean mask (code units)."""
         index = self.species.rows
-        if index is None:
-            if isinstance(key, int | np.integer):
-                return self._read(slice(int(key), int(key) + 1))[0] if key >= 0 else \
-                    self.values()[key]
-            if isinstance(key, slice):
-                start, stop, step = key.indices(self.spec.source.shape[0])
-                if step == 1:
-                    return self._read(slice(start, max(start, stop)))
-            return self.values()[key]
-        rows = np.atleast_1d(index[key])
+        count = len(self.species)
+        if isinstance(key, slice):
+            start, stop, step = key.indices(count)
+            if step == 1 and index is None:
+                return self._read(slice(start, max(start, stop)))
+            positions = np.arange(start, stop, step, dtype=np.int64)
+        elif isinstance(key, int | np.integer):
+            positions = np.array([key], dtype=np.int64)
+        else:
+            positions = np.asarray(key)
+            if positions.dtype == bool:
+                if positions.shape != (count,):
+                    raise IndexError(
+                        f"boolean index of shape {positions.shape} for {count} rows of {self.name}"
+                    )
+                positions = np.flatnonzero(positions)
+            elif positions.ndim != 1 or not np.issubdtype(positions.dtype, np.integer):
+                raise IndexError(f"field {self.name} takes an int, slice or 1-D index array")
+            positions = positions.astype(np.int64)
+        positions = np.where(positions < 0, positions + count, positions)
+        if positions.size and (positions.min() < 0 or positions.max() >= count):
+            raise IndexError(f"index out of range for {count} rows of {self.name}")
+        rows = positions if index is None else index[positions]
         order = np.argsort(rows, kind="stable")
         out = np.empty((len(rows), *self.spec.source.shape[1:]), dtype=self.dtype)
         out[order] = self._read(rows[order])
-        return out[0] if np.isscalar(index[key]) or np.ndim(index[key]) == 0 else out
+        return out[0] if isinstance(key, int | np.integer) else out
 
     def iter_blocks(self, block_rows: int | None = None) -> Iterator[tuple[int, int, np.ndarray]]:
         """Yield the selected rows chunk by chunk, without keeping them resident.
@@ -468,7 +482,9 @@ class Field:
         Yields
         ------
         (int, int, numpy.ndarray)
-            ``start, stop`` positions in the selection and the code-unit values.
+            ``start, stop`` positions in the selection and the code-unit values. Without
+            ``block_rows`` on an unfiltered field the array is the pinned managed block
+            itself: valid until the next step (copy it to keep it), not to be written.
         """
         index = self.species.rows
         array = self.managed

@@ -136,3 +136,20 @@ def test_truncated_binary_data_found_on_read(tmp_path):
     path.write_bytes(path.read_bytes()[:400])  # truncated after loading
     with pytest.raises(OSError, match=r"snap\.bin, block POS"):
         np.asarray(snap.dm["Coordinates"])
+
+
+def test_field_indexing_reads_only_the_rows(snapfile):
+    path, fields = snapfile
+    with ooc.MemoryManager("8MiB") as manager:
+        snap = analysis.load(path, manager=manager)
+        field = snap.dm["ParticleIDs"]
+        expected = fields[1]["ParticleIDs"]
+        np.testing.assert_array_equal(field[np.array([1400, 3, -1])], expected[[1400, 3, -1]])
+        mask = expected % 7 == 0
+        np.testing.assert_array_equal(field[mask], expected[mask])
+        np.testing.assert_array_equal(field[[5, 2]], expected[[5, 2]])
+        assert field[-2] == expected[-2]
+        with pytest.raises(IndexError, match="out of range"):
+            field[1500]
+        with pytest.raises(IndexError, match="boolean index"):
+            field[np.ones(3, dtype=bool)]
