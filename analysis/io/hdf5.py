@@ -9,6 +9,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
+import astropy.units as u
 import h5py
 import numpy as np
 
@@ -173,7 +174,7 @@ def _gadget_unit(
     return gadget_field_unit(name, code_units, cosmological)
 
 
-def _swift_unit(name: str, attrs: dict[str, Any], path: str) -> FieldUnit:
+def _swift_unit(attrs: dict[str, Any]) -> FieldUnit:
     key = "Conversion factor to CGS (not including cosmological corrections)"
     if key not in attrs:
         return FieldUnit(cgs_unit(1.0, 0, 0, 0))
@@ -182,8 +183,6 @@ def _swift_unit(name: str, attrs: dict[str, Any], path: str) -> FieldUnit:
     time = _scalar(attrs.get("U_t exponent"))
     temperature = _scalar(attrs.get("U_T exponent"))
     current = _scalar(attrs.get("U_I exponent"))
-    import astropy.units as u
-
     base = u.cm ** length * u.g ** mass * u.s ** time * u.K ** temperature * u.A ** current
     unit = u.CompositeUnit(_scalar(attrs[key], 1.0), [base], [1])
     return FieldUnit(
@@ -339,7 +338,7 @@ def read_hdf5_snapshot(path: Path, code_units: CodeUnits | None = None) -> Snaps
                 parts, f"snapshot {head.path}, field PartType{number}/{name}"
             )
             if head.swift:
-                unit = _swift_unit(name, attrs, head.path)
+                unit = _swift_unit(attrs)
             else:
                 unit = _gadget_unit(name, attrs, code_units, cosmological)
             ptype.fields[name] = FieldSpec(name, source, unit)
