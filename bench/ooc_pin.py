@@ -22,13 +22,18 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import ooc
 
 
-def _batch_times(fn, ops: int, batches: int) -> list[float]:
+def _batch_times(fn, ops: int, batches: int) -> list[tuple[float, float]]:
+    """(wall, process CPU) seconds per op for each batch."""
     out = []
     for _ in range(batches):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         fn(ops)
-        out.append((time.perf_counter() - t0) / ops)
+        out.append(((time.perf_counter() - t0) / ops, (time.process_time() - c0) / ops))
     return out
+
+
+def _median(times: list[tuple[float, float]]) -> tuple[float, float]:
+    return (statistics.median(t for t, _ in times), statistics.median(c for _, c in times))
 
 
 def _loop_empty(n: int) -> None:
@@ -105,10 +110,11 @@ def _two_threads(run_a, run_b, ops: int, batches: int) -> list[float]:
         for t in threads:
             t.start()
         barrier.wait()
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         for t in threads:
             t.join()
-        out.append((time.perf_counter() - t0) / (2 * ops))
+        out.append(((time.perf_counter() - t0) / (2 * ops),
+                    (time.process_time() - c0) / (2 * ops)))
     return out
 
 
@@ -125,21 +131,21 @@ def main() -> None:
         for x in (p, q):
             with ooc.adhere_to(x):
                 pass
-        base = statistics.median(_batch_times(_loop_empty, ops, batches))
+        base = _median(_batch_times(_loop_empty, ops, batches))
         rows = [("empty loop", base),
-                ("with lock: pass", statistics.median(_batch_times(_loop_lock, ops, batches))),
+                ("with lock: pass", _median(_batch_times(_loop_lock, ops, batches))),
                 ("floor: minimal lock+refcount context manager",
-                 statistics.median(_batch_times(_loop_floor, ops, batches)))]
+                 _median(_batch_times(_loop_floor, ops, batches)))]
         for const in (False, True):
-            t = statistics.median(_batch_times(_loop_pin(p, const), ops, batches))
+            t = _median(_batch_times(_loop_pin(p, const), ops, batches))
             rows.append((f"1 thread, {'const' if const else 'writable'}", t))
-        t = statistics.median(_two_threads(_loop_pin(p, True), _loop_pin(q, True),
+        t = _median(_two_threads(_loop_pin(p, True), _loop_pin(q, True),
                                            ops // 2, batches))
         rows.append(("2 threads, own blocks, const (per op)", t))
-        t = statistics.median(_two_threads(_loop_pin(p, True), _loop_pin(p, True),
+        t = _median(_two_threads(_loop_pin(p, True), _loop_pin(p, True),
                                            ops // 2, batches))
         rows.append(("2 threads, one shared block, const (per op)", t))
-        t = statistics.median(_two_threads(_loop_pin(p, True), _loop_pin(q, True),
+        t = _median(_two_threads(_loop_pin(p, True), _loop_pin(q, True),
                                            ops // 2, batches))
         rows.append(("2 threads alternating two blocks (per op)", t))
         # Alternating between two resident blocks: every pin moves the ring's active block.
@@ -153,11 +159,14 @@ def main() -> None:
                     pass
 
         rows.append(("1 thread, alternating two blocks",
-                     statistics.median(_batch_times(alternate, ops, batches))))
-    floor = rows[2][1]
-    print(f"pin+unpin of a resident block, median of {batches} batches of {ops} ops")
-    for name, t in rows:
-        print(f"  {name:46s} {t * 1e6:6.3f} us/op   {t / floor:5.2f} x floor")
+                     _median(_batch_times(alternate, ops, batches))))
+    floor = rows[2][1][0]
+    print(f"pin+unpin of a resident block, median of {batches} batches of {ops} ops; "
+          f"wall and process-CPU time per op (CPU time leaves out time lost to other "
+          f"processes on a busy machine)")
+    for name, (t, cpu) in rows:
+        print(f"  {name:46s} {t * 1e6:6.3f} us/op wall {cpu * 1e6:6.3f} us/op CPU "
+              f"{t / floor:5.2f} x floor")
 
 
 if __name__ == "__main__":
