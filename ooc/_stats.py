@@ -16,7 +16,6 @@ class Counters:
 
     resident_bytes: int = 0
     peak_resident_bytes: int = 0
-    pinned_bytes: int = 0
     swapped_bytes: int = 0
     pending_in_bytes: int = 0
     pending_out_bytes: int = 0

@@ -96,8 +96,8 @@ def configure(limit: int | str | None = None, swap_dir: str | None = None,
               **manager_kwargs: Any) -> Any:
     """Replace the process-wide default memory manager.
 
-    Blocks that live on the previous default manager stay valid; it is closed when the last
-    of them is freed.
+    Blocks made on the previous default manager stay valid: it lives on, and its swap is
+    removed once nothing refers to it any more (or at exit).
 
     Parameters
     ----------

@@ -247,3 +247,16 @@ def test_whole_block_assignment_reads_nothing(make_manager):
     y[1000:9000] *= -1
     y[500:1500] = 7
     np.testing.assert_array_equal(a.to_numpy(), y)
+
+
+def test_empty_and_one_dimensional_edges(manager):
+    e = ooc.ManagedArray((0, 3), np.float32, manager=manager)
+    assert e.n_blocks == 0 and len(e) == 0
+    assert e.to_numpy().shape == (0, 3)
+    assert e[:].shape == (0, 3) and e[[]].shape == (0, 3)
+    assert list(e.iter_blocks()) == []
+    one = ooc.ManagedArray.from_numpy(np.arange(10), block_rows=4, manager=manager)
+    assert one[-1] == 9 and one[..., 3] == 3
+    assert one[3:3].shape == (0,)
+    one[...] = 5
+    assert one.to_numpy().tolist() == [5] * 10

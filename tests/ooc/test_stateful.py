@@ -15,7 +15,15 @@ import threading
 import numpy as np
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-from hypothesis.stateful import Bundle, RuleBasedStateMachine, invariant, precondition, rule
+from hypothesis.stateful import (
+    Bundle,
+    RuleBasedStateMachine,
+    initialize,
+    invariant,
+    multiple,
+    precondition,
+    rule,
+)
 
 import ooc
 
@@ -41,7 +49,21 @@ class ManagerMachine(RuleBasedStateMachine):
     def _total(self) -> int:
         return sum(a.nbytes for a in self.model.values())
 
-    @precondition(lambda self: self._total() < 10 * LIMIT)
+    @initialize(target=blocks, sizes=st.lists(st.integers(3 * KIB, 4 * KIB), min_size=54,
+                                                max_size=54))
+    def allocate_ten_budgets(self, sizes):
+        """Start with blocks totalling ten times the budget, each written."""
+        keys = []
+        for i, size in enumerate(sizes):
+            k = self.allocate(size, None)
+            with ooc.adhere_to(self.ptrs[k]) as a:
+                a[:] = i % 251
+            self.model[k][:] = i % 251
+            keys.append(k)
+        assert self._total() >= 10 * LIMIT
+        return multiple(*keys)
+
+    @precondition(lambda self: self._total() < 12 * LIMIT)
     @rule(target=blocks, size=st.integers(1, 4 * KIB), fill=st.none() | st.integers(0, 255))
     def allocate(self, size, fill):
         k = self.next_id
@@ -102,6 +124,12 @@ class ManagerMachine(RuleBasedStateMachine):
                 pass
 
     @invariant()
+    def pinned_blocks_stay_resident(self):
+        for k, _, a, _ in self.held:
+            assert self.ptrs[k].resident
+            assert self.ptrs[k]._b.data is a or self.ptrs[k]._b.ro is a
+
+    @invariant()
     def within_budget(self):
         s = self.m.stats()
         assert s["resident_bytes"] <= LIMIT
@@ -158,8 +186,13 @@ def test_eight_threads(programs, tmp_path_factory):
     def run(program):
         mine: list[tuple[ooc.ManagedPtr, np.ndarray]] = []
         try:
+            for i in range(4):  # 8 threads x 16 KiB: more than ten times the budget
+                p = ooc.ManagedPtr(4 * KIB, np.uint8, manager=m)
+                with ooc.adhere_to(p) as a:
+                    a[:] = i + 1
+                mine.append((p, np.full(4 * KIB, i + 1, np.uint8)))
             for op in program:
-                if op[0] == "alloc" and sum(x.nbytes for _, x in mine) < 20 * KIB:
+                if op[0] == "alloc" and sum(x.nbytes for _, x in mine) < 32 * KIB:
                     p = ooc.ManagedPtr(op[1], np.uint8, manager=m)
                     mine.append((p, np.zeros(op[1], np.uint8)))
                 elif not mine:
@@ -203,6 +236,8 @@ def test_eight_threads(programs, tmp_path_factory):
     assert not any(t.is_alive() for t in threads), "threads deadlocked"
     if errors:
         raise errors[0]
-    assert m.stats()["peak_resident_bytes"] <= limit
+    s = m.stats()
+    assert s["peak_resident_bytes"] <= limit
+    assert s["swap_outs"] > 0
     m.close()
     assert not os.listdir(swap_dir)
