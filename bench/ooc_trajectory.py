@@ -110,6 +110,46 @@ def _bookkeeping(n: int, steps: int, limit: int) -> float:
     return per_block
 
 
+def _per_block_cost(limit: int, ops: int = 20_000, repeats: int = 9) -> tuple[float, float]:
+    """Seconds of bookkeeping per saved block: from_numpy / ManagedPtr+adhere_to of a
+    one-element array (and its free) minus ``copy()`` of it; the copy of the data itself
+    is the same in every variant, so this is what ooc adds per block."""
+    tiny = np.zeros((1, 3))
+    with ooc.MemoryManager(limit) as m:
+        def plain():
+            keep = [tiny.copy() for _ in range(ops)]
+            return keep
+
+        def managed():
+            keep = [ooc.ManagedPtr.from_numpy(tiny, m) for _ in range(ops)]
+            for p in keep:
+                p.free()
+            return keep
+
+        def pinned():
+            keep = []
+            for _ in range(ops):
+                p = ooc.ManagedPtr((1, 3), np.float64, manager=m)
+                with ooc.adhere_to(p) as a:
+                    a[...] = tiny
+                keep.append(p)
+            for p in keep:
+                p.free()
+            return keep
+
+        def timed(fn):
+            out = []
+            for _ in range(repeats):
+                gc.collect()
+                t0 = time.perf_counter()
+                fn()
+                out.append((time.perf_counter() - t0) / ops)
+            return statistics.median(out)
+
+        base = timed(plain)
+        return timed(managed) - base, timed(pinned) - base
+
+
 def main() -> None:
     """Run the benchmark and print its figures."""
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -122,7 +162,12 @@ def main() -> None:
     print(f"n-body trajectory, {args.payload} saved per run, median of {args.repeats} "
           f"interleaved repeats; ooc limit {limit >> 20} MiB (no swapping)")
     print(f"{'block':>8} {'n':>7} {'steps':>6} {'plain s':>8} {'ooc s':>8} {'slower':>7} "
-          f"{'pin s':>8} {'slower':>7} {'bookkeeping B/block':>20} {'share':>7}")
+          f"{'pin s':>8} {'slower':>7} {'bookkeeping B/block':>20} {'share':>7}   "
+          f"est. slower from_numpy / pin")
+    per_numpy, per_pin = _per_block_cost(limit)
+    print(f"per-block bookkeeping time (tiny arrays, minus numpy copy): from_numpy "
+          f"{per_numpy * 1e6:.2f} us, ManagedPtr+adhere_to {per_pin * 1e6:.2f} us "
+          f"(upper bound: includes free)")
     for text in args.blocks.split(","):
         block = ooc.parse_size(text)
         n = max(1, block // 24)
@@ -156,9 +201,12 @@ def main() -> None:
         per_block = _bookkeeping(n, min(steps, 2000), limit)
         tp, to = statistics.median(t_plain), statistics.median(t_ooc)
         ti = statistics.median(t_pin)
+        est = 100 * 2 * steps * per_numpy / tp
+        est_pin = 100 * 2 * steps * per_pin / tp
         print(f"{text:>8} {n:7d} {steps:6d} {tp:8.3f} {to:8.3f} {100 * (to / tp - 1):6.1f}% "
               f"{ti:8.3f} {100 * (ti / tp - 1):6.1f}% "
-              f"{per_block:20.0f} {100 * per_block / (24 * n):6.2f}%")
+              f"{per_block:20.0f} {100 * per_block / (24 * n):6.2f}%   est. {est:5.1f}% / "
+              f"{est_pin:5.1f}%")
 
 
 if __name__ == "__main__":
