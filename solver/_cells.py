@@ -47,7 +47,9 @@ def walk_cells(
     w,
     query_positions,
     query_radii,
+    reach,
     sorted_positions,
+    sorted_radii,
     sorted_masses,
     order,
     cell_start,
@@ -74,8 +76,14 @@ def walk_cells(
     query_positions : (m, 3) float64
     query_radii : (m,) float64
         Search radius per query (length units of the positions).
+    reach : float
+        When positive, the symmetric criterion: a particle ``j`` counts when it lies
+        within ``max(query_radii[q], sorted_radii[j])``; the cells searched then extend
+        to ``max(query_radii[q], reach)``, so ``reach`` must bound ``sorted_radii``.
     sorted_positions : (n, 3) float64
         Particle positions in cell order.
+    sorted_radii : (n,) float64
+        Support radii in cell order (only used when ``reach > 0``).
     sorted_masses : (n,) float64
         Masses in cell order (only used by ``ACTION_DENSITY``).
     order : (n,) int64
@@ -103,10 +111,11 @@ def walk_cells(
         zq = query_positions[q, 2]
         radius = query_radii[q]
         radius2 = radius * radius
+        search = max(radius, reach)
         skip = include_self_index[q]
-        x0, x1, xwrap = _cell_range(xq, radius, low[0], cell_size[0], ncell[0], periodic)
-        y0, y1, ywrap = _cell_range(yq, radius, low[1], cell_size[1], ncell[1], periodic)
-        z0, z1, zwrap = _cell_range(zq, radius, low[2], cell_size[2], ncell[2], periodic)
+        x0, x1, xwrap = _cell_range(xq, search, low[0], cell_size[0], ncell[0], periodic)
+        y0, y1, ywrap = _cell_range(yq, search, low[1], cell_size[1], ncell[1], periodic)
+        z0, z1, zwrap = _cell_range(zq, search, low[2], cell_size[2], ncell[2], periodic)
         found = 0
         total = 0.0
         cursor = offsets[q] if action == ACTION_FILL else 0
@@ -123,7 +132,11 @@ def walk_cells(
                         dz = _wrap(zq - sorted_positions[slot, 2], box[2], periodic)
                         r2 = dx * dx + dy * dy + dz * dz
                         if r2 >= radius2:
-                            continue
+                            if reach <= 0.0:
+                                continue
+                            other = sorted_radii[slot]
+                            if r2 >= other * other:
+                                continue
                         particle = order[slot]
                         if particle == skip:
                             continue

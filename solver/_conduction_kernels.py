@@ -26,15 +26,26 @@ ACTION_BACKWARD = 2  # out[i] += sum_j min(K_ij, 0) |x_i - x_j|: flux from cold 
 ACTION_MAGNITUDE = 3  # out[i] += sum_j |K_ij| |x_i - x_j|
 
 
+@numba.njit(cache=True, inline="always")
+def _nearest(delta, box):
+    if delta > 0.5 * box:
+        return delta - box
+    if delta < -0.5 * box:
+        return delta + box
+    return delta
+
+
 @numba.njit(inline="always")
 def _pair_coefficient(dw, i, j, positions, box, periodic, hsml, volume, tensors, dt):
     dx = positions[i, 0] - positions[j, 0]
     dy = positions[i, 1] - positions[j, 1]
     dz = positions[i, 2] - positions[j, 2]
     if periodic:
-        dx -= box[0] * np.rint(dx / box[0])
-        dy -= box[1] * np.rint(dy / box[1])
-        dz -= box[2] * np.rint(dz / box[2])
+        # Positions lie in [0, box): one compare per axis finds the nearest image,
+        # cheaper than a division and rounding, and exactly antisymmetric in i and j.
+        dx = _nearest(dx, box[0])
+        dy = _nearest(dy, box[1])
+        dz = _nearest(dz, box[2])
     r2 = dx * dx + dy * dy + dz * dz
     if r2 == 0.0:
         return 0.0

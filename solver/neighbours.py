@@ -15,7 +15,7 @@ queries for arbitrary points and radii (:meth:`CellGrid.count`,
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 
@@ -216,9 +216,14 @@ class CellGrid:
         masses: np.ndarray | None = None,
         offsets: np.ndarray | None = None,
         indices: np.ndarray | None = None,
+        particle_radii: np.ndarray | None = None,
     ) -> np.ndarray:
         nquery = query_positions.shape[0]
-        if self.periodic and np.any(radii[:, None] >= 0.5 * self.box[None, : self.ndim]):
+        reach = 0.0
+        if particle_radii is not None:
+            reach = float(particle_radii.max()) if particle_radii.size else 0.0
+        largest = max(float(radii.max()) if radii.size else 0.0, reach)
+        if self.periodic and np.any(largest >= 0.5 * self.box[: self.ndim]):
             raise ValueError("a search radius reaches half the periodic box or more")
         points = _pad3(query_positions)
         if exclude is None:
@@ -234,7 +239,13 @@ class CellGrid:
             kernel_function(kernel, 3),
             points,
             radii,
+            reach,
             self.sorted_positions,
+            (
+                np.ascontiguousarray(particle_radii[self.order], dtype=np.float64)
+                if particle_radii is not None
+                else np.zeros(1)
+            ),
             sorted_masses,
             self.order,
             self.cell_start,
@@ -251,7 +262,11 @@ class CellGrid:
         return result
 
     def count(
-        self, query_positions: np.ndarray, radii: np.ndarray, exclude: np.ndarray | None = None
+        self,
+        query_positions: np.ndarray,
+        radii: np.ndarray,
+        exclude: np.ndarray | None = None,
+        particle_radii: np.ndarray | None = None,
     ) -> np.ndarray:
         """Number of particles strictly within ``radii`` of each query point.
 
@@ -262,25 +277,28 @@ class CellGrid:
             Search radius per query, length units.
         exclude : (m,) int64, optional
             A particle index to leave out per query (``-1`` for none).
+        particle_radii : (n,) float64, optional
+            Support radii of the grid's particles (original order): when given, particle
+            ``j`` counts within ``max(radii[q], particle_radii[j])`` (symmetric criterion).
 
         Returns
         -------
         (m,) int64
         """
-        return self._walk(_cells.ACTION_COUNT, query_positions, radii, exclude).astype(np.int64)
+        return self._walk(
+            _cells.ACTION_COUNT, query_positions, radii, exclude, particle_radii=particle_radii
+        ).astype(np.int64)
 
     def lists(
-        self, query_positions: np.ndarray, radii: np.ndarray, exclude: np.ndarray | None = None
+        self,
+        query_positions: np.ndarray,
+        radii: np.ndarray,
+        exclude: np.ndarray | None = None,
+        particle_radii: np.ndarray | None = None,
     ) -> tuple[np.ndarray, np.ndarray]:
         """CSR lists of the particles strictly within ``radii`` of each query point.
 
-        Parameters
-        ----------
-        query_positions : (m, ndim) float64
-        radii : (m,) float64
-            Search radius per query, length units.
-        exclude : (m,) int64, optional
-            A particle index to leave out per query (``-1`` for none).
+        Parameters are those of :meth:`count`.
 
         Returns
         -------
@@ -288,12 +306,18 @@ class CellGrid:
         indices : (offsets[-1],) int64
             Particle indices, sorted within each row.
         """
-        counts = self.count(query_positions, radii, exclude)
+        counts = self.count(query_positions, radii, exclude, particle_radii)
         offsets = np.zeros(counts.size + 1, dtype=np.int64)
         np.cumsum(counts, out=offsets[1:])
         indices = np.empty(int(offsets[-1]), dtype=np.int64)
         self._walk(
-            _cells.ACTION_FILL, query_positions, radii, exclude, offsets=offsets, indices=indices
+            _cells.ACTION_FILL,
+            query_positions,
+            radii,
+            exclude,
+            offsets=offsets,
+            indices=indices,
+            particle_radii=particle_radii,
         )
         return offsets, indices
 
@@ -338,6 +362,46 @@ def _transpose(offsets: np.ndarray, indices: np.ndarray, n: int) -> tuple[np.nda
     return transposed_offsets, transposed_indices
 
 
+def _lists_out_of_core(
+    grid: CellGrid,
+    points: np.ndarray,
+    radii: np.ndarray,
+    exclude: np.ndarray | None,
+    mode: str,
+    manager: Any,
+    chunk_rows: int,
+    block_bytes: int | str | None,
+) -> tuple[np.ndarray, Any]:
+    # Row chunks are searched twice (count, then fill) with the symmetric criterion
+    # evaluated in the walk, so no full-size temporary list is ever built.
+    import ooc
+
+    if chunk_rows < 1:
+        raise ValueError(f"chunk_rows must be positive, got {chunk_rows}")
+    n = points.shape[0]
+    particle_radii = radii if mode == "symmetric" else None
+    counts = np.empty(n, dtype=np.int64)
+    for start in range(0, n, chunk_rows):
+        rows = slice(start, min(n, start + chunk_rows))
+        counts[rows] = grid.count(
+            points[rows], radii[rows], None if exclude is None else exclude[rows], particle_radii
+        )
+    offsets = np.zeros(n + 1, dtype=np.int64)
+    np.cumsum(counts, out=offsets[1:])
+    indices = ooc.ManagedArray(
+        (int(offsets[-1]),), np.int64, manager=manager, block_bytes=block_bytes
+    )
+    for start in range(0, n, chunk_rows):
+        stop = min(n, start + chunk_rows)
+        rows = slice(start, stop)
+        _, chunk = grid.lists(
+            points[rows], radii[rows], None if exclude is None else exclude[rows], particle_radii
+        )
+        if chunk.size:
+            indices[offsets[start] : offsets[stop]] = chunk
+    return offsets, indices
+
+
 def neighbour_lists(
     positions: np.ndarray,
     smoothing_lengths: np.ndarray,
@@ -345,7 +409,11 @@ def neighbour_lists(
     box_size: float | np.ndarray | None = None,
     mode: Literal["gather", "symmetric"] = "gather",
     include_self: bool = True,
-) -> tuple[np.ndarray, np.ndarray]:
+    storage: Literal["memory", "ooc"] = "memory",
+    manager: Any = None,
+    chunk_rows: int = 1 << 16,
+    block_bytes: int | str | None = None,
+) -> tuple[np.ndarray, Any]:
     """Neighbours of every particle within the kernel support, as CSR arrays.
 
     Parameters
@@ -360,12 +428,22 @@ def neighbour_lists(
         ``"gather"``: ``|x_ij| < H_i``; ``"symmetric"``: ``|x_ij| < max(H_i, H_j)``.
     include_self : bool
         Whether particle ``i`` is listed among its own neighbours.
+    storage : {"memory", "ooc"}
+        ``"ooc"`` writes the indices, ``chunk_rows`` rows at a time, into an
+        ``ooc.ManagedArray`` whose blocks the memory manager may swap out, so the lists
+        of large particle sets need not fit in RAM (the offsets stay in memory).
+    manager : ooc.MemoryManager, optional
+        Manager of the out-of-core blocks (default ``ooc.get_manager()``).
+    chunk_rows : int
+        Rows searched per pass with ``storage="ooc"``.
+    block_bytes : int or str, optional
+        Bytes per out-of-core block (default that of ``ooc.ManagedArray``, 4 MiB).
 
     Returns
     -------
     offsets : (n + 1,) int64
         Row starts; row ``i`` is ``indices[offsets[i]:offsets[i + 1]]``.
-    indices : (offsets[-1],) int64
+    indices : (offsets[-1],) int64 ndarray or ooc.ManagedArray
         Neighbour indices, ascending within each row.
 
     Raises
@@ -381,8 +459,14 @@ def neighbour_lists(
     radii = _check_radii(smoothing_lengths, n, "smoothing_lengths")
     if n == 0:
         return np.zeros(1, dtype=np.int64), np.zeros(0, dtype=np.int64)
+    if storage not in ("memory", "ooc"):
+        raise ValueError(f"storage must be 'memory' or 'ooc', got {storage!r}")
     grid = CellGrid.build(points, float(np.median(radii)), box_size=box_size)
     exclude = None if include_self else np.arange(n, dtype=np.int64)
+    if storage == "ooc":
+        return _lists_out_of_core(
+            grid, points, radii, exclude, mode, manager, chunk_rows, block_bytes
+        )
     offsets, indices = grid.lists(points, radii, exclude)
     if mode == "gather":
         return offsets, indices
