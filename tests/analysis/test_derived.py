@@ -80,3 +80,16 @@ def test_volume_and_velocity_magnitude(gasfile):
     np.testing.assert_allclose(
         np.asarray(part["VelocityMagnitude"]), np.linalg.norm(v, axis=1)[part.rows], rtol=1e-6
     )
+
+
+@pytest.mark.realdata
+def test_real_snapshot_temperature_selection(shared_data):
+    path = shared_data / "gadget4_lcdm_gas" / "snapshot_004.hdf5"
+    snap = analysis.load(path, mean_molecular_weight=0.59)
+    energy = np.asarray(snap.gas["InternalEnergy"]).astype(np.float64)
+    expected = _temperature(energy, 0.59).value
+    np.testing.assert_allclose(snap.gas["Temperature"].to("K").value, expected, rtol=1e-12)
+    threshold = float(np.median(expected))
+    hot = snap.gas.select(f"Temperature > {threshold!r} * K")
+    np.testing.assert_array_equal(hot.rows, np.flatnonzero(expected > threshold))
+    assert len(hot) == np.count_nonzero(expected > threshold)
