@@ -106,6 +106,7 @@ class MemoryManager:
         if swap is not None:
             swap._reclaim = self._reclaim
         self._waiters = 0
+        self._reserving = 0  # bytes that pins wait for
         self._graveyard: deque[Block] = deque()  # blocks whose handle was collected
         self._io_error: BaseException | None = None
         self.closed = False
@@ -508,12 +509,16 @@ class MemoryManager:
                 if c.resident_bytes + n <= limit:
                     continue
                 need = c.resident_bytes + n - limit - c.pending_out_bytes
-            if need <= 0 or c.pending_in_bytes:
-                self._wait()  # writes in flight will free enough, or loads may
-                continue
-            if self.overcommit == "raise":
+            if not (need <= 0 or c.pending_in_bytes) and self.overcommit == "raise":
                 raise OutOfMemoryBudget(n, self._pinned_bytes(), limit)
-            self._wait()
+            # Writes in flight will free enough, loads in flight may become evictable,
+            # or (overcommit="block") another thread unpins. Meanwhile memory freed goes
+            # to this request, not to loads ahead of use.
+            self._reserving += n
+            try:
+                self._wait()
+            finally:
+                self._reserving -= n
 
     def _evict(self, need: int, preemptive_too: bool) -> int:
         """Start swapping out unpinned blocks from the cold end (lock held)."""
@@ -638,14 +643,16 @@ class MemoryManager:
             n = b.nbytes
             if not pre.room(c.preemptive_bytes, n):
                 return
-            if c.resident_bytes + n > self.limit:
-                need = c.resident_bytes + n - self.limit - c.pending_out_bytes
+            # Memory that pins are waiting for is theirs, not for loads ahead of use.
+            want = n + self._reserving
+            if c.resident_bytes + want > self.limit:
+                need = c.resident_bytes + want - self.limit - c.pending_out_bytes
                 if need > 0:
                     try:
                         self._evict(need, preemptive_too=False)
                     except SwapFullError:
                         return
-                if c.resident_bytes + n > self.limit:
+                if c.resident_bytes + want > self.limit:
                     return  # a write completion will pump again
             c.resident_bytes += n
             if c.resident_bytes > c.peak_resident_bytes:
