@@ -22,7 +22,7 @@ from numba import prange
 
 from mapper.kernels2d import TABLE_SIZE, projected_kernel_table
 
-__all__ = ["MODE_SNSB", "MODE_SPH", "S_MIN", "deposit_kernel_2d"]
+__all__ = ["MODE_SNSB", "MODE_SPH", "S_MIN", "call_kernel", "cell_extent", "deposit_kernel_2d"]
 
 #: Classical SPH binning (eq. VI-12): kernel values at cell centres, no S-normalisation.
 MODE_SPH = 0
@@ -40,6 +40,20 @@ BUFFER = 1 << 16
 FASTMATH = {"reassoc", "contract", "nsz", "arcp"}
 
 _CACHE: dict[str, Callable[..., None]] = {}
+
+
+@numba.njit(cache=True, inline="always")
+def cell_extent(centre: float, half: float, n: int, periodic: bool) -> tuple[int, int]:
+    """First and last cell whose centre ``i + 0.5`` lies within ``half`` of ``centre``.
+
+    Clipped to ``[0, n - 1]`` unless periodic (then unwrapped indices are returned).
+    """
+    lo = math.ceil(centre - half - 0.5)
+    hi = math.floor(centre + half - 0.5)
+    if not periodic:
+        lo = max(lo, 0)
+        hi = min(hi, n - 1)
+    return lo, hi
 
 
 def _make(table: np.ndarray) -> Callable[..., None]:
@@ -83,15 +97,12 @@ def _make(table: np.ndarray) -> Callable[..., None]:
                     hy = H / dy
                     inv_hx = 1.0 / hx
                     inv_hy = 1.0 / hy
-                    ilo = math.ceil(px - hx - 0.5)
-                    ihi = math.floor(px + hx - 0.5)
+                    ilo, ihi = cell_extent(px, hx, nx, periodic)
                     cut = False
                     inside = True
                     if not periodic:
                         cut = px - hx < 0.0 or px + hx > nx or py - hy < 0.0 or py + hy > ny
                         inside = px >= 0.0 and px <= nx and py >= 0.0 and py <= ny
-                        ilo = max(ilo, 0)
-                        ihi = min(ihi, nx - 1)
                     ci = min(int(px), nx - 1) if inside else -1
                     cj = min(int(py), ny - 1) if inside else -1
                     amount = amounts[p]
@@ -116,12 +127,7 @@ def _make(table: np.ndarray) -> Callable[..., None]:
                             cu = du * du
                             if cu >= 1.0:
                                 continue
-                            half = math.sqrt(1.0 - cu) * hy
-                            jlo = math.ceil(py - half - 0.5)
-                            jhi = math.floor(py + half - 0.5)
-                            if not periodic:
-                                jlo = max(jlo, 0)
-                                jhi = min(jhi, ny - 1)
+                            jlo, jhi = cell_extent(py, math.sqrt(1.0 - cu) * hy, ny, periodic)
                             offset = jlo + 0.5 - py
                             if buffered:
                                 for m in range(jhi - jlo + 1):
@@ -160,12 +166,7 @@ def _make(table: np.ndarray) -> Callable[..., None]:
                         cu = du * du
                         if cu >= 1.0:
                             continue
-                        half = math.sqrt(1.0 - cu) * hy
-                        jlo = math.ceil(py - half - 0.5)
-                        jhi = math.floor(py + half - 0.5)
-                        if not periodic:
-                            jlo = max(jlo, 0)
-                            jhi = min(jhi, ny - 1)
+                        jlo, jhi = cell_extent(py, math.sqrt(1.0 - cu) * hy, ny, periodic)
                         first = count
                         count += max(jhi - jlo + 1, 0)
                         r = i % nx if periodic else i
@@ -204,8 +205,8 @@ def deposit_kernel_2d(kernel: str) -> Callable[..., None]:
     return _CACHE[kernel]
 
 
-def run_2d(
-    kernel: str,
+def call_kernel(
+    compiled: Callable[..., None],
     pos: np.ndarray,
     hsml: np.ndarray,
     amounts: np.ndarray,
@@ -217,9 +218,13 @@ def run_2d(
     mode: int,
     threads: int,
 ) -> None:
-    """Call the compiled kernel with placeholder arrays where an input is absent."""
+    """Call a compiled 2D or 3D binning kernel, with placeholders for absent arrays.
+
+    ``s_in`` given means "use these S values", ``s_out`` given means "write the S
+    values", ``scratch`` given means "deposit" (into ``threads`` private images).
+    """
     empty = np.zeros(0)
-    deposit_kernel_2d(kernel)(
+    compiled(
         pos, hsml, amounts,
         empty if s_in is None else s_in,
         empty if s_out is None else s_out,

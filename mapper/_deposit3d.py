@@ -16,10 +16,10 @@ import numba
 import numpy as np
 from numba import prange
 
-from mapper._deposit2d import BUFFER, CHUNK, FASTMATH, MODE_SNSB, S_MIN
+from mapper._deposit2d import BUFFER, CHUNK, FASTMATH, MODE_SNSB, S_MIN, cell_extent
 from mapper.kernels import get_kernel
 
-__all__ = ["deposit_kernel_3d", "run_3d"]
+__all__ = ["deposit_kernel_3d"]
 
 _CACHE: dict[str, Callable[..., None]] = {}
 
@@ -84,8 +84,7 @@ def _make(index: int, norm: float) -> Callable[..., None]:
                     inv_hx = 1.0 / hx
                     inv_hy = 1.0 / hy
                     inv_hz = 1.0 / hz
-                    ilo = math.ceil(px - hx - 0.5)
-                    ihi = math.floor(px + hx - 0.5)
+                    ilo, ihi = cell_extent(px, hx, nx, periodic)
                     cut = False
                     inside = True
                     if not periodic:
@@ -97,8 +96,6 @@ def _make(index: int, norm: float) -> Callable[..., None]:
                             px >= 0.0 and px <= nx and py >= 0.0 and py <= ny
                             and pz >= 0.0 and pz <= nz
                         )  # fmt: skip
-                        ilo = max(ilo, 0)
-                        ihi = min(ihi, nx - 1)
                     ci = min(int(px), nx - 1) if inside else -1
                     cj = min(int(py), ny - 1) if inside else -1
                     ck = min(int(pz), nz - 1) if inside else -1
@@ -126,23 +123,13 @@ def _make(index: int, norm: float) -> Callable[..., None]:
                             cu = du * du
                             if cu >= 1.0:
                                 continue
-                            half_y = math.sqrt(1.0 - cu) * hy
-                            jlo = math.ceil(py - half_y - 0.5)
-                            jhi = math.floor(py + half_y - 0.5)
-                            if not periodic:
-                                jlo = max(jlo, 0)
-                                jhi = min(jhi, ny - 1)
+                            jlo, jhi = cell_extent(py, math.sqrt(1.0 - cu) * hy, ny, periodic)
                             for j in range(jlo, jhi + 1):
                                 dv = (j + 0.5 - py) * inv_hy
                                 cv = cu + dv * dv
                                 if cv >= 1.0:
                                     continue
-                                half_z = math.sqrt(1.0 - cv) * hz
-                                klo = math.ceil(pz - half_z - 0.5)
-                                khi = math.floor(pz + half_z - 0.5)
-                                if not periodic:
-                                    klo = max(klo, 0)
-                                    khi = min(khi, nz - 1)
+                                klo, khi = cell_extent(pz, math.sqrt(1.0 - cv) * hz, nz, periodic)
                                 offset = klo + 0.5 - pz
                                 if buffered:
                                     for m in range(khi - klo + 1):
@@ -179,24 +166,14 @@ def _make(index: int, norm: float) -> Callable[..., None]:
                         cu = du * du
                         if cu >= 1.0:
                             continue
-                        half_y = math.sqrt(1.0 - cu) * hy
-                        jlo = math.ceil(py - half_y - 0.5)
-                        jhi = math.floor(py + half_y - 0.5)
-                        if not periodic:
-                            jlo = max(jlo, 0)
-                            jhi = min(jhi, ny - 1)
+                        jlo, jhi = cell_extent(py, math.sqrt(1.0 - cu) * hy, ny, periodic)
                         slab_row = base + (r - row_lo) * plane
                         for j in range(jlo, jhi + 1):
                             dv = (j + 0.5 - py) * inv_hy
                             cv = cu + dv * dv
                             if cv >= 1.0:
                                 continue
-                            half_z = math.sqrt(1.0 - cv) * hz
-                            klo = math.ceil(pz - half_z - 0.5)
-                            khi = math.floor(pz + half_z - 0.5)
-                            if not periodic:
-                                klo = max(klo, 0)
-                                khi = min(khi, nz - 1)
+                            klo, khi = cell_extent(pz, math.sqrt(1.0 - cv) * hz, nz, periodic)
                             first = count
                             count += max(khi - klo + 1, 0)
                             if not held:
@@ -230,27 +207,3 @@ def deposit_kernel_3d(kernel: str) -> Callable[..., None]:
         _CACHE[kernel] = _make(_ORDER.index(kernel), get_kernel(kernel).norm(3))
     return _CACHE[kernel]
 
-
-def run_3d(
-    kernel: str,
-    pos: np.ndarray,
-    hsml: np.ndarray,
-    amounts: np.ndarray,
-    s_in: np.ndarray | None,
-    s_out: np.ndarray | None,
-    scratch: np.ndarray | None,
-    params: tuple,
-    rows: tuple[int, int],
-    mode: int,
-    threads: int,
-) -> None:
-    """Call the compiled kernel with placeholder arrays where an input is absent."""
-    empty = np.zeros(0)
-    deposit_kernel_3d(kernel)(
-        pos, hsml, amounts,
-        empty if s_in is None else s_in,
-        empty if s_out is None else s_out,
-        empty if scratch is None else scratch,
-        *params, rows[0], rows[1], mode,
-        s_in is not None, scratch is not None, s_out is not None, threads,
-    )  # fmt: skip

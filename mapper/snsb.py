@@ -43,7 +43,7 @@ from mapper._checks import (
     check_slab,
     make_geometry,
 )
-from mapper._deposit2d import MODE_SNSB, MODE_SPH, S_MIN
+from mapper._deposit2d import MODE_SNSB, MODE_SPH, S_MIN, call_kernel
 from mapper.kernels import kernel_values
 from mapper.kernels2d import projected_kernel_values
 
@@ -113,13 +113,16 @@ def _raw_s_values(
     threads = numba.get_num_threads()
     ones = np.ones(pos.shape[0])
     full = (0, geometry.shape[0])
-    if geometry.ndim == 2:
-        _deposit2d.run_2d(kernel, pos, hsml, ones, None, s_out, None, _params_2d(geometry),
-                          full, MODE_SNSB, threads)
-    else:
-        _deposit3d.run_3d(kernel, pos, hsml, ones, None, s_out, None, _params_3d(geometry),
-                          full, MODE_SNSB, threads)
+    compiled, params = _compiled(geometry, kernel)
+    call_kernel(compiled, pos, hsml, ones, None, s_out, None, params, full, MODE_SNSB, threads)
     return s_out
+
+
+def _compiled(geometry: Geometry, kernel: str) -> tuple[Callable[..., None], tuple]:
+    """The compiled binning kernel for the grid's dimension and its grid parameters."""
+    if geometry.ndim == 2:
+        return _deposit2d.deposit_kernel_2d(kernel), _params_2d(geometry)
+    return _deposit3d.deposit_kernel_3d(kernel), _params_3d(geometry)
 
 
 def _kernel_method(mode: int, broaden: bool) -> Method:
@@ -139,13 +142,11 @@ def _kernel_method(mode: int, broaden: bool) -> Method:
         if mode == MODE_SNSB and s_values is None and len(_bands(geometry, slab, threads)) > 1:
             s_values = _raw_s_values(pos, hsml, geometry, kernel)
         s_in = s_values if mode == MODE_SNSB else None
-        if geometry.ndim == 2:
-            params, runner = _params_2d(geometry), _deposit2d.run_2d
-        else:
-            params, runner = _params_3d(geometry), _deposit3d.run_3d
+        compiled, params = _compiled(geometry, kernel)
 
         def run(scratch: np.ndarray, band: tuple[int, int]) -> None:
-            runner(kernel, pos, hsml, amounts, s_in, None, scratch, params, band, mode, threads)
+            call_kernel(compiled, pos, hsml, amounts, s_in, None, scratch, params, band, mode,
+                        threads)
 
         _accumulate(run, out, geometry, slab, threads)
 
