@@ -16,9 +16,10 @@ import numpy as np
 
 from ._block import ZEROS, FillOrigin, Origin
 from ._errors import OOCError
+from ._handles import AdhereTo, ManagedPtr, _check_shape
 from ._indexing import result_shape, split_key
 from .config import get_manager
-from .managed import AdhereTo, ManagedPtr, MemoryManager, _check_shape
+from .managed import MemoryManager
 
 __all__ = ["DEFAULT_BLOCK_BYTES", "ManagedArray"]
 
