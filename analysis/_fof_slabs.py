@@ -154,8 +154,8 @@ class _Buckets:
     def flush(self) -> None:
         """Write the files out and drop them from the page cache (read back once, later).
 
-        Dirty page cache counts against a memory cgroup; without this, gigabytes of
-        records written in the partition pass could push a capped process over.
+        Dirty page cache counts against a memory cgroup; flushed after every block of the
+        partition pass, the records written never pile up in memory.
         """
         for handle in self.files:
             handle.flush()
@@ -235,6 +235,7 @@ def _partition(
         for k in range(n_slabs):
             if cuts[k + 1] > cuts[k]:
                 buckets.append(k, records[cuts[k] : cuts[k + 1]])
+        buckets.flush()
 
 
 def fof_slabs(
@@ -282,7 +283,6 @@ def fof_slabs(
     buckets = _Buckets(n_bounds, dtype, scratch)
     try:
         _partition(positions, n, block_rows, bounds, absolute, box, buckets)
-        buckets.flush()
         group_ids, n_groups = _link_slabs(buckets, bounds, absolute, box, min_members, store,
                                           output_bounds)
     finally:
@@ -360,9 +360,9 @@ def _link_slabs(
         # Fewer labels than particles: the same type fits them.
         kept_label.append(store.keep(particle_labels[core_kept].astype(index_type)))
         ghosts = np.nonzero(~slab_core & (particle_labels >= 0))[0]
-        ghost_particles.append(slab_index[ghosts])
-        ghost_labels.append(particle_labels[ghosts])
-        ghost_owners.append(owner[ghosts])
+        ghost_particles.append(slab_index[ghosts].astype(index_type))
+        ghost_labels.append(particle_labels[ghosts].astype(index_type))
+        ghost_owners.append(owner[ghosts].astype(np.int32))
         next_label += kept_roots.shape[0]
         del roots, label_of_root, particle_labels, core_count, ghost_count, indices
 
@@ -372,11 +372,13 @@ def _link_slabs(
     # Labels are handed out as 0, 1, 2, ... slab after slab: a label is its own index.
     parent = np.arange(provisional.shape[0], dtype=np.int64)
     if ghost_particles:
-        here = np.concatenate(ghost_labels)
+        here = np.concatenate(ghost_labels).astype(np.int64)
+        del ghost_labels
         there = _labels_in_owner_slabs(
             np.concatenate(ghost_particles), np.concatenate(ghost_owners), kept_index,
             kept_label,
         )
+        del ghost_particles, ghost_owners
         _union_edges(parent, here, there)
     _resolve(parent)
     sizes = np.bincount(parent, weights=members, minlength=parent.shape[0]).astype(np.int64)
