@@ -135,6 +135,11 @@ def _calibrate(arr, io_per_block: float) -> int:
     return reps
 
 
+def arr_blocks(a) -> int:
+    """Number of blocks of the benchmark array."""
+    return -(-a.size // a.block)
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--size", default="4GiB")
@@ -149,7 +154,7 @@ def main() -> None:
     Path(a.data).mkdir(parents=True, exist_ok=True)
     require_cgroup(a.budget)
     base = proc_status()
-    n_blocks = -(-a.size // a.block)
+    n_blocks = arr_blocks(a)
     order = np.random.default_rng(7).integers(0, n_blocks, n_blocks)
     off = run_setting(a, 0.0, order, None, None)
     on = run_setting(a, a.fraction, order, off["reps"], off["io_per_block_s"])
@@ -176,6 +181,9 @@ def main() -> None:
     print(f"  compute ~ I/O ({off['reps']} kernel passes per block): off {co:.2f} s, on "
           f"{cn:.2f} s, compute alone {tc:.2f} s -> {hidden:.0%} of the I/O time hidden "
           "(target >= 50 %)")
+    io = off["io_per_block_s"]
+    print(f"    balance check: compute alone {tc / arr_blocks(a) * 1e3:.2f} ms per block against "
+          f"I/O {io * 1e3:.2f} ms per block measured in the off scans")
 
 
 if __name__ == "__main__":
