@@ -36,7 +36,7 @@ def _nearest(delta, box):
 
 
 @numba.njit(inline="always")
-def _pair_coefficient(dw, i, j, positions, box, periodic, hsml, volume, tensors, dt):
+def _pair_coefficient(dw, i, j, positions, box, periodic, inverse_hsml, volume, tensors, dt):
     dx = positions[i, 0] - positions[j, 0]
     dy = positions[i, 1] - positions[j, 1]
     dz = positions[i, 2] - positions[j, 2]
@@ -50,18 +50,20 @@ def _pair_coefficient(dw, i, j, positions, box, periodic, hsml, volume, tensors,
     if r2 == 0.0:
         return 0.0
     r = np.sqrt(r2)
-    hi = hsml[i]
-    hj = hsml[j]
+    # Inverse supports: multiplications instead of four divisions per pair.
+    inverse_i = inverse_hsml[i]
+    inverse_j = inverse_hsml[j]
+    qi = r * inverse_i
+    qj = r * inverse_j
     gradient = 0.0
-    if r < hi:
-        hi2 = hi * hi
-        gradient += dw(r / hi) / (hi2 * hi2)
-    if r < hj:
-        hj2 = hj * hj
-        gradient += dw(r / hj) / (hj2 * hj2)
+    if qi < 1.0:
+        inverse2 = inverse_i * inverse_i
+        gradient += dw(qi) * (inverse2 * inverse2)
+    if qj < 1.0:
+        inverse2 = inverse_j * inverse_j
+        gradient += dw(qj) * (inverse2 * inverse2)
     if gradient == 0.0:
         return 0.0
-    gradient *= 0.5 / r
     axx = tensors[i, 0] + tensors[j, 0]
     ayy = tensors[i, 1] + tensors[j, 1]
     azz = tensors[i, 2] + tensors[j, 2]
@@ -73,9 +75,10 @@ def _pair_coefficient(dw, i, j, positions, box, periodic, hsml, volume, tensors,
         + ayy * dy * dy
         + azz * dz * dz
         + 2.0 * (axy * dx * dy + axz * dx * dz + ayz * dy * dz)
-    ) / r2
-    # Products grouped so that K_ij and K_ji round identically.
-    return -dt * (volume[i] * volume[j]) * (projection * gradient)
+    )
+    # x^T A x / r^2 times the mean gradient factor / (2 r); products grouped so that
+    # K_ij and K_ji round identically.
+    return -dt * (volume[i] * volume[j]) * (projection * gradient * 0.5 / (r2 * r))
 
 
 @numba.njit(parallel=True)
@@ -92,7 +95,7 @@ def pair_sums(
     positions,
     box,
     periodic,
-    hsml,
+    inverse_hsml,
     volume,
     tensors,
     dt,
@@ -114,8 +117,8 @@ def pair_sums(
     offsets : (n + 1,) int64
         CSR row starts of the full index array.
     positions : (n, 3) float64; box : (3,) float64; periodic : bool
-    hsml, volume : (n,) float64
-        Support radii H and particle volumes m / rho.
+    inverse_hsml, volume : (n,) float64
+        Inverse support radii 1 / H and particle volumes m / rho.
     tensors : (n, 6) float64
         Conduction tensors over c_v (xx, yy, zz, xy, xz, yz).
     dt : float
@@ -130,7 +133,7 @@ def pair_sums(
         for k in range(first, last):
             j = block[k - block_start]
             coefficient = _pair_coefficient(
-                dw, i, j, positions, box, periodic, hsml, volume, tensors, dt
+                dw, i, j, positions, box, periodic, inverse_hsml, volume, tensors, dt
             )
             if action == ACTION_APPLY:
                 total += coefficient * (xi - x[j])
@@ -156,7 +159,7 @@ def pair_coefficients(
     positions,
     box,
     periodic,
-    hsml,
+    inverse_hsml,
     volume,
     tensors,
     dt,
@@ -169,7 +172,7 @@ def pair_coefficients(
         for k in range(first, last):
             j = block[k - block_start]
             out[k - block_start] = _pair_coefficient(
-                dw, i, j, positions, box, periodic, hsml, volume, tensors, dt
+                dw, i, j, positions, box, periodic, inverse_hsml, volume, tensors, dt
             )
 
 

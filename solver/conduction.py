@@ -246,6 +246,7 @@ class ConductionOperator(LinearOperator):
         self.box = np.ones(3) if box is None else box
         self.kernel = kernel
         self._dw = kernel_derivative_function(kernel, 3)
+        self._inverse_hsml = 1.0 / smoothing_lengths
         self._matrix: Any = None
 
     def blocks(self) -> Iterator[tuple[int, int, np.ndarray]]:
@@ -275,7 +276,7 @@ class ConductionOperator(LinearOperator):
                 self.positions,
                 self.box,
                 self.periodic,
-                self.smoothing_lengths,
+                self._inverse_hsml,
                 self.volumes,
                 self.tensors,
                 self.dt,
@@ -305,7 +306,7 @@ class ConductionOperator(LinearOperator):
                 self.positions,
                 self.box,
                 self.periodic,
-                self.smoothing_lengths,
+                self._inverse_hsml,
                 self.volumes,
                 self.tensors,
                 self.dt,

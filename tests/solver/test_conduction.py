@@ -318,3 +318,16 @@ def test_gadget_snapshot_step(shared_data):
     # Conduction narrows the distribution of energies.
     assert np.std(step.internal_energy) < np.std(energy)
     assert step.internal_energy.min() >= energy.min() - 1e-9 * energy.max()
+
+
+def test_with_time_step_scales_pair_terms(gas):
+    positions, masses, rho, hsml, energy, _ = gas
+    operator = conduction_operator(positions, masses, rho, hsml, 0.01, 1.0, box_size=1.0)
+    other = conduction_operator(positions, masses, rho, hsml, 0.03, 1.0, box_size=1.0)
+    np.testing.assert_allclose(
+        operator.with_time_step(0.03).matvec(energy), other.matvec(energy), rtol=1e-13
+    )
+    operator.store_matrix()
+    np.testing.assert_allclose(
+        operator.with_time_step(0.03).matvec(energy), other.matvec(energy), rtol=1e-12, atol=1e-15
+    )
