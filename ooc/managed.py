@@ -14,6 +14,7 @@ exists) and in ``pending_in_bytes``. ``resident_bytes`` never exceeds the limit.
 
 from __future__ import annotations
 
+import os
 import threading
 import time
 from collections import deque
@@ -85,6 +86,8 @@ class MemoryManager:
         if not (swap_policy in ("fail", "extend") or callable(swap_policy)):
             raise ValueError(
                 f'swap_policy must be "fail", "extend" or a callable, got {swap_policy!r}')
+        if swap_dir is not None and not os.path.isdir(swap_dir):
+            raise FileNotFoundError(f"swap_dir {swap_dir!r} is not a directory")
         self.overcommit = overcommit
         self._swap_args = (
             swap_dir,

@@ -66,3 +66,18 @@ def test_configure_replaces_default(monkeypatch, tmp_path):
     finally:
         m.close()
         ooc.get_manager().close()
+
+
+def test_every_manager_uses_swap_dir_from_environment(monkeypatch, tmp_path):
+    import numpy as np
+
+    monkeypatch.setenv("SPHOOC_SWAP_DIR", str(tmp_path))
+    with ooc.MemoryManager(4096) as m:
+        ptrs = [ooc.ManagedPtr(4096, np.uint8, manager=m) for _ in range(2)]
+        for p in ptrs:
+            with ooc.adhere_to(p) as a:
+                a[:] = 1
+        assert m.stats()["swap_dir"].startswith(str(tmp_path))
+    assert not list(tmp_path.iterdir())
+    with pytest.raises(FileNotFoundError, match="swap_dir"):
+        ooc.MemoryManager(4096, swap_dir=str(tmp_path / "missing"))
