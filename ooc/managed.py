@@ -57,7 +57,10 @@ class MemoryManager:
         What to do when the swap is full (see :class:`ooc.swap.FileSwap`).
     overcommit : {"raise", "block"}
         When a pin cannot get memory because everything else is pinned: raise
-        :class:`ooc.OutOfMemoryBudget`, or wait until another thread unpins.
+        :class:`ooc.OutOfMemoryBudget`, or wait until another thread unpins. As in
+        Rambrain, waiting threads that each hold part of what they need can deadlock;
+        take several blocks at once with :class:`ooc.ingredients`, and a thread must
+        never need more than the limit itself (it would wait forever).
     swap_size : int or str, optional
         Initial swap capacity; default ``swap_limit`` or the free disk space.
     clock : callable, optional
