@@ -26,11 +26,19 @@ __all__ = ["SPECIES", "Field", "Snapshot", "Species", "load"]
 # Names of the Gadget particle types; others are reached with ``snapshot.part(n)``.
 SPECIES: dict[str, int] = {"gas": 0, "dm": 1, "stars": 4, "bh": 5}
 _TARGET_BLOCK_BYTES = 8 << 20
+# Managed blocks of file-backed fields: reads reach disk speed from about 4 MiB.
+_MANAGED_BLOCK_BYTES = 4 << 20
 
 
 def _block_rows_for(source: Any) -> int:
     row_bytes = max(1, int(np.prod(source.shape[1:], dtype=np.int64)) * source.dtype.itemsize)
     return max(1024, _TARGET_BLOCK_BYTES // row_bytes)
+
+
+def _block_rows_under(source: Any, limit: int) -> int:
+    """Rows per managed block: 4 MiB, or less so that a budget holds 16 blocks."""
+    row_bytes = max(1, int(np.prod(source.shape[1:], dtype=np.int64)) * source.dtype.itemsize)
+    return max(1, min(_MANAGED_BLOCK_BYTES, int(limit) // 16) // row_bytes)
 
 
 class _Store:
@@ -50,7 +58,11 @@ class _Store:
         key = (number, spec.name)
         array = self.arrays.get(key)
         if array is None:
-            array = ooc.ManagedArray.from_source(spec.source, manager=self.manager)
+            manager = self.manager if self.manager is not None else ooc.get_manager()
+            array = ooc.ManagedArray.from_source(
+                spec.source, block_rows=_block_rows_under(spec.source, manager.limit),
+                manager=manager,
+            )
             self.arrays[key] = array
         return array
 

@@ -153,3 +153,14 @@ def test_field_indexing_reads_only_the_rows(snapfile):
             field[1500]
         with pytest.raises(IndexError, match="boolean index"):
             field[np.ones(3, dtype=bool)]
+
+
+def test_blocks_fit_a_small_budget(snapfile):
+    path, fields = snapfile
+    with ooc.MemoryManager("64KiB") as manager:
+        snap = analysis.load(path, manager=manager)
+        field = snap.dm["Coordinates"]
+        assert field.managed.block_rows * 12 <= (64 << 10) // 16
+        total = sum(float(b.sum(dtype=np.float64)) for _, _, b in field.iter_blocks())
+        assert total == pytest.approx(float(fields[1]["Coordinates"].sum(dtype=np.float64)))
+        assert manager.stats()["peak_resident_bytes"] <= 64 << 10
