@@ -340,8 +340,13 @@ class Species(Snapshot):
                 return spec
         if not required:
             return None
+        if ptype is None:
+            raise KeyError(
+                f"snapshot {self.path}: no particles of type {self.number}, so no field "
+                f"{name!r} (types present: {sorted(self.data.types)})"
+            )
         known = ", ".join(self.field_names()) or "none"
-        reason = derived.why_not(self, name) if ptype is not None else ""
+        reason = derived.why_not(self, name)
         raise KeyError(
             f"snapshot {self.path}: particle type {self.number} has no field {name!r}"
             f"{reason} (fields: {known})"

@@ -222,6 +222,8 @@ def test_missing_field_names_field_and_file(tmp_path):
         snap.dm["Metallicity"]
     with pytest.raises(KeyError, match="Masses"):
         snap.dm["Masses"]
+    with pytest.raises(KeyError, match="no particles of type 4"):
+        snap.stars["Coordinates"]
 
 
 def test_field_of_wrong_length(tmp_path):
