@@ -8,6 +8,8 @@ import astropy.units as u
 import numpy as np
 import pytest
 from _snapfiles import particles, write_gadget_binary, write_gadget_hdf5
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 import analysis
 import ooc
@@ -164,3 +166,30 @@ def test_blocks_fit_a_small_budget(snapfile):
         total = sum(float(b.sum(dtype=np.float64)) for _, _, b in field.iter_blocks())
         assert total == pytest.approx(float(fields[1]["Coordinates"].sum(dtype=np.float64)))
         assert manager.stats()["peak_resident_bytes"] <= 64 << 10
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    sizes=st.lists(st.integers(0, 50), min_size=1, max_size=6),
+    bounds=st.tuples(st.integers(0, 300), st.integers(0, 300)),
+)
+def test_concatenated_rows_equal_numpy(sizes, bounds):
+    rng = np.random.default_rng(sum(sizes))
+    parts = [rng.normal(size=(n, 3)) for n in sizes]
+    sources = [_ArraySource(p) for p in parts]
+    whole = np.concatenate(parts)
+    concat = ConcatSource(sources, "test")
+    start, stop = min(bounds), max(bounds)
+    np.testing.assert_array_equal(concat[start:stop], whole[start:stop])
+
+
+class _ArraySource:
+    """An in-memory source (the contract: shape, dtype, slice reads)."""
+
+    def __init__(self, array):
+        self.array = array
+        self.shape = array.shape
+        self.dtype = array.dtype
+
+    def __getitem__(self, key):
+        return self.array[key].copy()
