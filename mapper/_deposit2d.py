@@ -137,7 +137,6 @@ def _make(table: np.ndarray) -> Callable[..., None]:
                                     k = np.uint64(ki)
                                     w = table[k] + (x - ki) * (table[k + 1] - table[k])
                                     weights[np.uint64(count + m)] = w
-                                    total += w
                                 count += max(jhi - jlo + 1, 0)
                             else:
                                 for m in range(jhi - jlo + 1):
@@ -146,6 +145,10 @@ def _make(table: np.ndarray) -> Callable[..., None]:
                                     ki = np.int64(x)
                                     k = np.uint64(ki)
                                     total += table[k] + (x - ki) * (table[k + 1] - table[k])
+                        if buffered:
+                            # Summed apart from the look-ups: this loop vectorises.
+                            for m in range(count):
+                                total += weights[np.uint64(m)]
                         s_raw = total * cell_area / (H * H)
                     if do_s_out:
                         s_out[p] = s_raw

@@ -136,12 +136,14 @@ def _make(index: int, norm: float) -> Callable[..., None]:
                                         dw = (offset + m) * inv_hz
                                         w = _shape(index, math.sqrt(cv + dw * dw))
                                         weights[np.uint64(count + m)] = w
-                                        total += w
                                     count += max(khi - klo + 1, 0)
                                 else:
                                     for m in range(khi - klo + 1):
                                         dw = (offset + m) * inv_hz
                                         total += _shape(index, math.sqrt(cv + dw * dw))
+                        if buffered:
+                            for m in range(count):  # apart from the evaluations: vectorises
+                                total += weights[np.uint64(m)]
                         s_raw = total * norm * cell_volume / (H * H * H)
                     if do_s_out:
                         s_out[p] = s_raw
