@@ -51,6 +51,7 @@ __all__ = [
     "METHODS",
     "SCRATCH_BYTES",
     "S_MIN",
+    "check_method",
     "compute_s_values",
     "cut_and_counted",
     "deposit",
