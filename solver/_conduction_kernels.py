@@ -24,6 +24,7 @@ ACTION_APPLY = 0  # out[i] += sum_j K_ij (x_i - x_j)
 ACTION_DIAGONAL = 1  # out[i] += sum_j K_ij
 ACTION_BACKWARD = 2  # out[i] += sum_j min(K_ij, 0) |x_i - x_j|: flux from cold to hot
 ACTION_MAGNITUDE = 3  # out[i] += sum_j |K_ij| |x_i - x_j|
+ACTION_COEFFICIENTS = 4  # coefficients[k - block_start] = K_ij of entry k
 
 
 @numba.njit(cache=True, inline="always")
@@ -87,6 +88,7 @@ def pair_sums(
     dw,
     x,
     out,
+    coefficients,
     block,
     block_start,
     offsets,
@@ -112,6 +114,8 @@ def pair_sums(
         Vector the operator acts on (specific energies for ``ACTION_BACKWARD``).
     out : (n,) float64
         Accumulator, added to.
+    coefficients : (k,) float64
+        Output of ``ACTION_COEFFICIENTS``, one per entry of the block.
     block : (k,) int64
         Neighbour indices ``indices[block_start : block_start + k]``.
     offsets : (n + 1,) int64
@@ -142,38 +146,11 @@ def pair_sums(
             elif action == ACTION_BACKWARD:
                 if coefficient < 0.0:
                     total += coefficient * abs(xi - x[j])
-            else:
+            elif action == ACTION_MAGNITUDE:
                 total += abs(coefficient) * abs(xi - x[j])
+            else:
+                coefficients[k - block_start] = coefficient
         out[i] += total
-
-
-@numba.njit(parallel=True)
-def pair_coefficients(
-    dw,
-    out,
-    block,
-    block_start,
-    offsets,
-    row_first,
-    row_stop,
-    positions,
-    box,
-    periodic,
-    inverse_hsml,
-    volume,
-    tensors,
-    dt,
-):
-    """Write ``K_ij`` for the entries of one index block into ``out`` (same length)."""
-    block_stop = block_start + block.size
-    for i in numba.prange(row_first, row_stop):
-        first = max(offsets[i], block_start)
-        last = min(offsets[i + 1], block_stop)
-        for k in range(first, last):
-            j = block[k - block_start]
-            out[k - block_start] = _pair_coefficient(
-                dw, i, j, positions, box, periodic, inverse_hsml, volume, tensors, dt
-            )
 
 
 @numba.njit(parallel=True)

@@ -36,7 +36,7 @@ from scipy.sparse.linalg import LinearOperator
 from mapper.kernels import kernel_derivative_function
 from solver import _conduction_kernels as _kernels
 from solver.krylov import SolveResult, solve
-from solver.neighbours import _check_positions, check_box_size, neighbour_lists
+from solver.neighbours import _check_positions, _per_particle, check_box_size, neighbour_lists
 
 __all__ = [
     "MODES",
@@ -113,19 +113,6 @@ class SpitzerConductivity:
             raise ValueError("the saturation limiter needs the temperature gradient")
         mean_free_path = self.mean_free_path * temperature**2 / densities
         return kappa / (1.0 + 4.2 * mean_free_path * gradient_norm / temperature)
-
-
-def _per_particle(values: Any, n: int, name: str, *, positive: bool) -> np.ndarray:
-    array = np.asarray(values, dtype=np.float64)
-    if array.ndim == 0:
-        array = np.full(n, float(array))
-    if array.shape != (n,):
-        raise ValueError(f"{name} must be a scalar or have shape ({n},), got {array.shape}")
-    if not np.all(np.isfinite(array)):
-        raise ValueError(f"{name} contains NaN or infinite values")
-    if positive and not np.all(array > 0.0):
-        raise ValueError(f"{name} must be positive")
-    return array
 
 
 def _unit_field(magnetic_field: Any, n: int) -> np.ndarray:
@@ -256,49 +243,34 @@ class ConductionOperator(LinearOperator):
         else:
             yield 0, int(self.indices.size), self.indices
 
-    def _pair_sums(self, action: int, x: np.ndarray) -> np.ndarray:
-        out = np.zeros(self.shape[0])
+    def _each_block(self, run: Any) -> None:
+        # Calls run(block, start, row_first, row_stop) for every non-empty index block.
         for start, stop, block in self.blocks():
             if stop <= start:
                 continue
             row_first = int(np.searchsorted(self.offsets, start, side="right")) - 1
             row_stop = int(np.searchsorted(self.offsets, stop, side="left"))
+            run(
+                np.ascontiguousarray(block, dtype=np.int64),
+                start,
+                max(row_first, 0),
+                min(row_stop, self.shape[0]),
+            )
+
+    def _pair_sums(
+        self, action: int, x: np.ndarray, coefficients: np.ndarray | None = None
+    ) -> np.ndarray:
+        out = np.zeros(self.shape[0])
+        unused = np.zeros(1)
+
+        def run(block: np.ndarray, start: int, row_first: int, row_stop: int) -> None:
             _kernels.pair_sums(
                 action,
                 self._dw,
                 x,
                 out,
-                np.ascontiguousarray(block, dtype=np.int64),
-                start,
-                self.offsets,
-                max(row_first, 0),
-                min(row_stop, self.shape[0]),
-                self.positions,
-                self.box,
-                self.periodic,
-                self._inverse_hsml,
-                self.volumes,
-                self.tensors,
-                self.dt,
-            )
-        return out
-
-    def _row_range(self, start: int, stop: int) -> tuple[int, int]:
-        row_first = int(np.searchsorted(self.offsets, start, side="right")) - 1
-        row_stop = int(np.searchsorted(self.offsets, stop, side="left"))
-        return max(row_first, 0), min(row_stop, self.shape[0])
-
-    def pair_coefficients(self) -> np.ndarray:
-        """All ``K_ij`` in the order of the neighbour index array, (nnz,) float64."""
-        out = np.empty(int(self.offsets[-1]))
-        for start, stop, block in self.blocks():
-            if stop <= start:
-                continue
-            row_first, row_stop = self._row_range(start, stop)
-            _kernels.pair_coefficients(
-                self._dw,
-                out[start:stop],
-                np.ascontiguousarray(block, dtype=np.int64),
+                coefficients[start : start + block.size] if coefficients is not None else unused,
+                block,
                 start,
                 self.offsets,
                 row_first,
@@ -311,7 +283,15 @@ class ConductionOperator(LinearOperator):
                 self.tensors,
                 self.dt,
             )
+
+        self._each_block(run)
         return out
+
+    def pair_coefficients(self) -> np.ndarray:
+        """All ``K_ij`` in the order of the neighbour index array, (nnz,) float64."""
+        coefficients = np.empty(int(self.offsets[-1]))
+        self._pair_sums(_kernels.ACTION_COEFFICIENTS, np.zeros(self.shape[0]), coefficients)
+        return coefficients
 
     def to_sparse(self) -> csr_matrix:
         """The matrix ``S`` as an explicit :class:`scipy.sparse.csr_matrix` (n, n).
@@ -402,26 +382,25 @@ class ConductionOperator(LinearOperator):
         """SPH gather estimate of ``grad T`` per particle, (n, 3)."""
         values = np.ascontiguousarray(temperature, dtype=np.float64)
         out = np.zeros((self.shape[0], 3))
-        for start, stop, block in self.blocks():
-            if stop <= start:
-                continue
-            row_first = int(np.searchsorted(self.offsets, start, side="right")) - 1
-            row_stop = int(np.searchsorted(self.offsets, stop, side="left"))
+
+        def run(block: np.ndarray, start: int, row_first: int, row_stop: int) -> None:
             _kernels.gather_gradient(
                 self._dw,
                 values,
                 out,
-                np.ascontiguousarray(block, dtype=np.int64),
+                block,
                 start,
                 self.offsets,
-                max(row_first, 0),
-                min(row_stop, self.shape[0]),
+                row_first,
+                row_stop,
                 self.positions,
                 self.box,
                 self.periodic,
                 self.smoothing_lengths,
                 self.volumes,
             )
+
+        self._each_block(run)
         return out
 
 

@@ -91,6 +91,20 @@ def _check(
     return rhs, x, limit
 
 
+def _start(
+    operator: _Operator, rhs: np.ndarray, x: np.ndarray, rtol: float, method: str
+) -> tuple[np.ndarray, float, SolveResult]:
+    # Initial residual; the result is marked converged when x already solves the system.
+    norm_b = float(np.linalg.norm(rhs)) or 1.0
+    r = rhs - operator.matvec(x)
+    result = SolveResult(x=x, converged=False, iterations=0, matvecs=1, method=method)
+    residual = float(np.linalg.norm(r)) / norm_b
+    result.residuals.append(residual)
+    if residual <= rtol:
+        result.converged, result.reason = True, "initial guess within tolerance"
+    return r, norm_b, result
+
+
 def _finish(
     operator: _Operator,
     rhs: np.ndarray,
@@ -145,13 +159,8 @@ def cg(
     """
     rhs, x, limit = _check(operator, b, x0, rtol, maxiter)
     inverse = _inverse_diagonal(preconditioner, rhs.size)
-    norm_b = float(np.linalg.norm(rhs)) or 1.0
-    r = rhs - operator.matvec(x)
-    result = SolveResult(x=x, converged=False, iterations=0, matvecs=1, method="cg")
-    residual = float(np.linalg.norm(r)) / norm_b
-    result.residuals.append(residual)
-    if residual <= rtol:
-        result.converged, result.reason = True, "initial guess within tolerance"
+    r, norm_b, result = _start(operator, rhs, x, rtol, "cg")
+    if result.converged:
         return _finish(operator, rhs, result, rtol, raise_on_failure)
     z = r * inverse if inverse is not None else r
     p = z.copy()
@@ -205,13 +214,8 @@ def bicgstab(
     """
     rhs, x, limit = _check(operator, b, x0, rtol, maxiter)
     inverse = _inverse_diagonal(preconditioner, rhs.size, positive=False)
-    norm_b = float(np.linalg.norm(rhs)) or 1.0
-    r = rhs - operator.matvec(x)
-    result = SolveResult(x=x, converged=False, iterations=0, matvecs=1, method="bicgstab")
-    residual = float(np.linalg.norm(r)) / norm_b
-    result.residuals.append(residual)
-    if residual <= rtol:
-        result.converged, result.reason = True, "initial guess within tolerance"
+    r, norm_b, result = _start(operator, rhs, x, rtol, "bicgstab")
+    if result.converged:
         return _finish(operator, rhs, result, rtol, raise_on_failure)
     shadow = r.copy()
     rho = alpha = omega = 1.0

@@ -73,15 +73,21 @@ def _check_positions(positions: np.ndarray, name: str = "positions") -> np.ndarr
     return array
 
 
-def _check_radii(radii: np.ndarray | float, n: int, name: str) -> np.ndarray:
-    array = np.asarray(radii, dtype=np.float64)
+def _per_particle(values: Any, n: int, name: str, *, positive: bool) -> np.ndarray:
+    array = np.asarray(values, dtype=np.float64)
     if array.ndim == 0:
         array = np.full(n, float(array))
     if array.shape != (n,):
-        raise ValueError(f"{name} must have shape ({n},), got {array.shape}")
-    if not np.all(np.isfinite(array) & (array > 0.0)):
-        raise ValueError(f"{name} must be finite and positive")
+        raise ValueError(f"{name} must be a scalar or have shape ({n},), got {array.shape}")
+    if not np.all(np.isfinite(array)):
+        raise ValueError(f"{name} contains NaN or infinite values")
+    if positive and not np.all(array > 0.0):
+        raise ValueError(f"{name} must be positive")
     return array
+
+
+def _check_radii(radii: np.ndarray | float, n: int, name: str) -> np.ndarray:
+    return _per_particle(radii, n, name, positive=True)
 
 
 def _pad3(array: np.ndarray) -> np.ndarray:

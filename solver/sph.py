@@ -14,7 +14,13 @@ import numba
 import numpy as np
 
 from mapper.kernels import get_kernel, kernel_derivative_function, kernel_function
-from solver.neighbours import CellGrid, _check_positions, _check_radii, check_box_size
+from solver.neighbours import (
+    CellGrid,
+    _check_positions,
+    _check_radii,
+    _per_particle,
+    check_box_size,
+)
 
 __all__ = ["kernel_neighbour_numbers", "smoothing_lengths", "sph_density"]
 
@@ -25,14 +31,7 @@ _VOLUME = 4.0 * math.pi / 3.0
 
 
 def _check_masses(masses: np.ndarray | float, n: int) -> np.ndarray:
-    array = np.asarray(masses, dtype=np.float64)
-    if array.ndim == 0:
-        array = np.full(n, float(array))
-    if array.shape != (n,):
-        raise ValueError(f"masses must be a scalar or have shape ({n},), got {array.shape}")
-    if not np.all(np.isfinite(array) & (array > 0.0)):
-        raise ValueError("masses must be finite and positive")
-    return array
+    return _per_particle(masses, n, "masses", positive=True)
 
 
 def _check_3d(points: np.ndarray) -> None:

@@ -36,46 +36,23 @@ def problem():
 
 def evolve(problem, mode, field):
     time = DIFFUSION_LENGTH**2 * np.mean(problem.densities) / KAPPA
-    operator = conduction_operator(
+    particles = (
         problem.positions,
         problem.masses,
         problem.densities,
         problem.smoothing_lengths,
-        time / STEPS,
-        KAPPA,
-        magnetic_field=field,
-        mode=mode,
-        box_size=problem.box_size,
     )
+    options = {"magnetic_field": field, "mode": mode, "box_size": problem.box_size}
     method = "bicgstab" if mode == "anisotropic" else "cg"
     # The first step matrix-free, through the public entry point.
     energy = conduct(
-        problem.positions,
-        problem.masses,
-        problem.densities,
-        problem.smoothing_lengths,
-        problem.internal_energy,
-        time / STEPS,
-        KAPPA,
-        magnetic_field=field,
-        mode=mode,
-        method=method,
-        box_size=problem.box_size,
+        *particles, problem.internal_energy, time / STEPS, KAPPA, method=method, **options
     )
     # The remaining 99 steps reuse one explicit copy of the same matrix (fixed
     # particles, constant kappa), checked against the matrix-free product first.
+    free = conduction_operator(*particles, time / STEPS, KAPPA, **options)
+    operator = conduction_operator(*particles, time / STEPS, KAPPA, **options)
     operator.store_matrix()
-    free = conduction_operator(
-        problem.positions,
-        problem.masses,
-        problem.densities,
-        problem.smoothing_lengths,
-        time / STEPS,
-        KAPPA,
-        magnetic_field=field,
-        mode=mode,
-        box_size=problem.box_size,
-    )
     np.testing.assert_allclose(operator.matvec(energy), free.matvec(energy), rtol=1e-12, atol=1e-14)
     diagonal = operator.diagonal()
     iterations = []
