@@ -59,10 +59,13 @@ def _resolve(parent: np.ndarray) -> None:
 class _Store:
     """Arrays kept between passes: numpy in memory, ``ooc.ManagedArray`` out of core."""
 
-    def __init__(self, in_memory: bool, manager: Any, block_rows: int) -> None:
+    def __init__(self, in_memory: bool, manager: Any, block_rows: int, n_pieces: int) -> None:
         self.in_memory = in_memory
         self.manager = manager
         self.block_rows = block_rows
+        # Kept lists are read back in n_pieces slices (one per output block): blocks of
+        # about that size read each byte from swap once, not once per slice.
+        self.n_pieces = max(1, n_pieces)
 
     def keep(self, array: np.ndarray) -> Any:
         """Hand over an array; out of core it may go to swap until read again."""
@@ -70,8 +73,8 @@ class _Store:
             return array
         import ooc
 
-        return ooc.ManagedArray.from_numpy(array, block_rows=self.block_rows,
-                                           manager=self.manager)
+        rows = max(4096, -(-array.shape[0] // self.n_pieces))
+        return ooc.ManagedArray.from_numpy(array, block_rows=rows, manager=self.manager)
 
     def output(self, n: int) -> Any:
         """The per-particle group numbers, all -1 to start with."""
@@ -270,8 +273,9 @@ def fof_slabs(
     bounds = _slab_bounds(edges, counts, n_slabs, 2.5 * absolute)
     budget = _memory_budget(manager)
     # Kept members cost 16 bytes each between passes; out of core beyond a quarter budget.
-    store = _Store(budget is None or 16 * n <= 0.25 * budget, manager, block_rows)
     output_bounds = np.append(np.arange(0, n, block_rows, dtype=np.int64), n)
+    store = _Store(budget is None or 16 * n <= 0.25 * budget, manager, block_rows,
+                   output_bounds.shape[0] - 1)
 
     n_bounds = bounds.shape[0] - 1
     dtype = np.dtype(getattr(positions, "dtype", np.float64))
