@@ -20,7 +20,13 @@ from solver.conduction import (
 )
 from solver.krylov import SOLVERS, ConvergenceError, SolveResult, bicgstab, cg, solve
 from solver.neighbours import CellGrid, check_box_size, neighbour_lists
-from solver.problems import TemperatureStep, temperature_step, temperature_step_solution
+from solver.problems import (
+    TemperatureStep,
+    TemperatureStepRun,
+    run_temperature_step,
+    temperature_step,
+    temperature_step_solution,
+)
 from solver.sph import kernel_neighbour_numbers, smoothing_lengths, sph_density
 
 __all__ = [
@@ -33,6 +39,7 @@ __all__ = [
     "SolveResult",
     "SpitzerConductivity",
     "TemperatureStep",
+    "TemperatureStepRun",
     "bicgstab",
     "cg",
     "check_box_size",
@@ -43,6 +50,7 @@ __all__ = [
     "implicit_step",
     "kernel_neighbour_numbers",
     "neighbour_lists",
+    "run_temperature_step",
     "smoothing_lengths",
     "solve",
     "sph_density",

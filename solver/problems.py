@@ -17,9 +17,16 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.special import erf
 
+from solver.conduction import ConductionOperator, conduct, conduction_operator, implicit_step
 from solver.sph import smoothing_lengths
 
-__all__ = ["TemperatureStep", "temperature_step", "temperature_step_solution"]
+__all__ = [
+    "TemperatureStep",
+    "TemperatureStepRun",
+    "run_temperature_step",
+    "temperature_step",
+    "temperature_step_solution",
+]
 
 
 @dataclass(frozen=True, slots=True)
@@ -125,3 +132,107 @@ def temperature_step_solution(
     else:
         shape = erf(offset / (2.0 * np.sqrt(diffusivity * time)))
     return mean_energy + 0.5 * energy_jump * shape
+
+
+@dataclass(frozen=True, slots=True)
+class TemperatureStepRun:
+    """Outcome of :func:`run_temperature_step`.
+
+    Attributes
+    ----------
+    internal_energy : (n,) float64
+        Energies at ``time``.
+    exact : (n,) float64
+        Eq. VIII-53 at the particles.
+    time : float
+    error : float
+        Mean ``|u / u_exact - 1|`` over ``40 < x < 60``.
+    operator : ConductionOperator
+        The matrix-free operator of one step.
+    iterations : list of int
+        Solver iterations per step.
+    """
+
+    internal_energy: np.ndarray
+    exact: np.ndarray
+    time: float
+    error: float
+    operator: ConductionOperator
+    iterations: list[int]
+
+
+def run_temperature_step(
+    problem: TemperatureStep,
+    mode: str,
+    magnetic_field: np.ndarray | list[float] | None,
+    *,
+    diffusion_length: float = 2.5,
+    steps: int = 100,
+    conductivity: float = 1.0,
+    method: str | None = None,
+) -> TemperatureStepRun:
+    """Evolve the temperature step with ``steps`` backward-Euler steps and compare.
+
+    The first step goes matrix-free through :func:`solver.conduct`; the others reuse
+    one stored copy of the same matrix (fixed particles, constant conductivity).
+
+    Parameters
+    ----------
+    problem : TemperatureStep
+    mode : {"isotropic", "anisotropic", "isotropised"}
+    magnetic_field : (3,) array_like or None
+        Uniform field; its angle to x sets the analytic diffusivity (``cos**2``).
+    diffusion_length : float
+        ``sqrt(alpha t)`` at the comparison time, ``alpha = kappa / (c_v <rho>)``.
+    steps : int
+        Number of equal time steps.
+    conductivity : float
+        Constant ``kappa`` (c_v = 1).
+    method : {"cg", "bicgstab"}, optional
+        Default BiCGStab for the fully anisotropic form, CG otherwise.
+
+    Returns
+    -------
+    TemperatureStepRun
+    """
+    mean_density = float(np.mean(problem.densities))
+    time = diffusion_length**2 * mean_density / conductivity
+    dt = time / steps
+    particles = (problem.positions, problem.masses, problem.densities, problem.smoothing_lengths)
+    options = {"magnetic_field": magnetic_field, "mode": mode, "box_size": problem.box_size}
+    if method is None:
+        method = "bicgstab" if mode == "anisotropic" else "cg"
+    first = conduct(
+        *particles,
+        problem.internal_energy,
+        dt,
+        conductivity,
+        method=method,
+        return_info=True,
+        **options,
+    )
+    energy = first.internal_energy
+    iterations = [first.solve.iterations]
+    stored = conduction_operator(*particles, dt, conductivity, **options)
+    stored.store_matrix()
+    diagonal = stored.diagonal()
+    for _ in range(steps - 1):
+        step = implicit_step(stored, energy, method=method, preconditioner=diagonal)
+        energy = step.internal_energy
+        iterations.append(step.solve.iterations)
+    fraction = 1.0
+    if mode != "isotropic" and magnetic_field is not None:
+        field = np.asarray(magnetic_field, dtype=np.float64)
+        fraction = float(field[0] ** 2 / np.sum(field**2))
+    x = problem.positions[:, 0]
+    exact = temperature_step_solution(
+        x,
+        time,
+        conductivity * fraction / mean_density,
+        mean_energy=problem.mean_energy,
+        energy_jump=problem.energy_jump,
+        step_position=problem.step_position,
+    )
+    central = (x > problem.step_position - 10.0) & (x < problem.step_position + 10.0)
+    error = float(np.mean(np.abs(energy[central] / exact[central] - 1.0)))
+    return TemperatureStepRun(energy, exact, time, error, first.operator, iterations)

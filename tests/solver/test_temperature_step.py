@@ -11,11 +11,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from solver.conduction import conduct, conduction_operator, implicit_step
-from solver.problems import temperature_step, temperature_step_solution
+from solver.conduction import conduction_operator
+from solver.problems import run_temperature_step, temperature_step
 
-DIFFUSION_LENGTH = 2.5  # sqrt(alpha t) at the comparison time
-STEPS = 100
 KAPPA = 1.0
 DIAGONAL = [1.0, 1.0, 0.0]
 
@@ -34,54 +32,30 @@ def problem():
     return temperature_step(spacing=1.0, width=8.0, jitter=0.1, seed=1)
 
 
-def evolve(problem, mode, field):
-    time = DIFFUSION_LENGTH**2 * np.mean(problem.densities) / KAPPA
-    particles = (
-        problem.positions,
-        problem.masses,
-        problem.densities,
-        problem.smoothing_lengths,
-    )
-    options = {"magnetic_field": field, "mode": mode, "box_size": problem.box_size}
-    method = "bicgstab" if mode == "anisotropic" else "cg"
-    # The first step matrix-free, through the public entry point.
-    energy = conduct(
-        *particles, problem.internal_energy, time / STEPS, KAPPA, method=method, **options
-    )
-    # The remaining 99 steps reuse one explicit copy of the same matrix (fixed
-    # particles, constant kappa), checked against the matrix-free product first.
-    free = conduction_operator(*particles, time / STEPS, KAPPA, **options)
-    operator = conduction_operator(*particles, time / STEPS, KAPPA, **options)
-    operator.store_matrix()
-    np.testing.assert_allclose(operator.matvec(energy), free.matvec(energy), rtol=1e-12, atol=1e-14)
-    diagonal = operator.diagonal()
-    iterations = []
-    for _ in range(STEPS - 1):
-        step = implicit_step(operator, energy, method=method, preconditioner=diagonal)
-        energy = step.internal_energy
-        iterations.append(step.solve.iterations)
-    return energy, time, free, iterations
-
-
 @pytest.fixture(scope="module")
 def results(problem):
     out = {}
-    for label, (field, fraction, _) in CASES.items():
+    for label, (field, _, _) in CASES.items():
         modes = ["isotropic"] if field is None else ["anisotropic", "isotropised"]
         for mode in modes:
-            energy, time, operator, iterations = evolve(problem, mode, field)
-            x = problem.positions[:, 0]
-            central = (x > 40.0) & (x < 60.0)
-            alpha = KAPPA * fraction / np.mean(problem.densities)
-            exact = temperature_step_solution(x, time, alpha)
-            error = float(np.mean(np.abs(energy[central] / exact[central] - 1.0)))
+            run = run_temperature_step(problem, mode, field, diffusion_length=2.5, steps=100)
             out[label, mode] = {
-                "error": error,
-                "energy": energy,
-                "operator": operator,
-                "iterations": iterations,
+                "error": run.error,
+                "energy": run.internal_energy,
+                "operator": run.operator,
+                "iterations": run.iterations,
             }
     return out
+
+
+def test_stored_matrix_equals_matrix_free(problem):
+    options = {"magnetic_field": DIAGONAL, "mode": "anisotropic", "box_size": problem.box_size}
+    particles = (problem.positions, problem.masses, problem.densities, problem.smoothing_lengths)
+    free = conduction_operator(*particles, 0.05, KAPPA, **options)
+    stored = conduction_operator(*particles, 0.05, KAPPA, **options)
+    stored.store_matrix()
+    energy = problem.internal_energy
+    np.testing.assert_allclose(stored.matvec(energy), free.matvec(energy), rtol=1e-12, atol=1e-14)
 
 
 def test_table_viii1(results, capsys):
