@@ -162,6 +162,8 @@ def conduction_tensors(
     n = kappa.size
     tensors = np.zeros((n, 6))
     if mode == "isotropic":
+        if magnetic_field is not None and not np.all(np.isfinite(magnetic_field)):
+            raise ValueError("magnetic_field contains NaN or infinite values")
         tensors[:, :3] = kappa[:, None]
         return tensors
     if magnetic_field is None:

@@ -251,6 +251,14 @@ def test_bad_input_raises_and_leaves_inputs_untouched(gas, name, spoil, message)
         np.testing.assert_array_equal(arrays[key], value, err_msg=key)
 
 
+def test_nan_field_rejected_in_isotropic_mode(gas):
+    positions, masses, rho, hsml, energy, field = gas
+    spoiled = field.copy()
+    spoiled[7, 2] = np.nan
+    with pytest.raises(ValueError, match="magnetic_field"):
+        conduct(positions, masses, rho, hsml, energy, 0.01, 1.0, magnetic_field=spoiled)
+
+
 def test_non_converging_solve_raises_and_leaves_inputs_untouched(gas):
     positions, masses, rho, hsml, energy, field = gas
     copies = [a.copy() for a in (positions, masses, rho, hsml, energy, field)]
