@@ -26,8 +26,9 @@ class Origin:
 
     __slots__ = ()
 
-    def load(self, key: Any, shape: tuple[int, ...], dtype: np.dtype) -> np.ndarray:
-        """Return a fresh C-contiguous array of ``shape``/``dtype`` with the block content."""
+    def load(self, key: Any, shape: tuple[int, ...], dtype: np.dtype,
+             out: np.ndarray) -> np.ndarray:
+        """Fill ``out`` (C-contiguous, ``shape``/``dtype``) with the content; return it."""
         raise NotImplementedError
 
 
@@ -39,11 +40,11 @@ class FillOrigin(Origin):
     def __init__(self, fill: Any = None) -> None:
         self.fill = fill
 
-    def load(self, key: Any, shape: tuple[int, ...], dtype: np.dtype) -> np.ndarray:
-        """Return zeros (``fill`` None) or an array full of ``fill``."""
-        if self.fill is None:
-            return np.zeros(shape, dtype)
-        return np.full(shape, self.fill, dtype)
+    def load(self, key: Any, shape: tuple[int, ...], dtype: np.dtype,
+             out: np.ndarray) -> np.ndarray:
+        """Fill ``out`` with zeros (``fill`` None) or with ``fill``."""
+        out.fill(0 if self.fill is None else self.fill)
+        return out
 
 
 ZEROS = FillOrigin()
@@ -54,7 +55,7 @@ class Block:
 
     __slots__ = (
         "data", "dirty", "dtype", "extents", "hot", "nbytes", "next", "okey", "origin", "pins",
-        "preemptive", "prev", "ro", "seg", "shape", "state",
+        "preemptive", "prev", "raw", "ro", "seg", "shape", "state",
     )  # fmt: skip
 
     def __init__(self, shape: tuple[int, ...], dtype: np.dtype, origin: Origin | None,
@@ -63,6 +64,7 @@ class Block:
         self.dtype = dtype
         self.nbytes = math.prod(shape) * dtype.itemsize
         self.data: np.ndarray | None = None
+        self.raw: np.ndarray | None = None  # the uint8 buffer that data views (reused)
         self.ro: np.ndarray | None = None  # read-only view, made on the first const pin
         self.pins = 0
         self.state = ABSENT

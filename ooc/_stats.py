@@ -15,6 +15,7 @@ class Counters:
     """Every counter of one manager, in bytes or event counts (see ``MemoryManager.stats``)."""
 
     resident_bytes: int = 0
+    pooled_bytes: int = 0
     peak_resident_bytes: int = 0
     swapped_bytes: int = 0
     pending_in_bytes: int = 0

@@ -36,22 +36,20 @@ class _SourceOrigin(Origin):
         self.source = source
         self.name = getattr(source, "name", None) or type(source).__name__
 
-    def load(self, key: Any, shape: tuple[int, ...], dtype: np.dtype) -> np.ndarray:
-        """Read the block's rows from the source into a fresh array."""
+    def load(self, key: Any, shape: tuple[int, ...], dtype: np.dtype,
+             out: np.ndarray) -> np.ndarray:
+        """Read the block's rows from the source into ``out``."""
         start, stop = key
         src = self.source
         if hasattr(src, "read_direct") and np.dtype(src.dtype) == dtype:
-            out = np.empty(shape, dtype)  # h5py: straight into our buffer
-            src.read_direct(out, np.s_[start:stop])
+            src.read_direct(out, np.s_[start:stop])  # h5py: straight into our buffer
             return out
         arr = np.asarray(src[start:stop])
         if arr.shape != shape:
             raise OOCError(f"source {self.name!r} gave shape {arr.shape} for rows "
                            f"{start}:{stop}; expected {shape}")
-        if (arr.dtype != dtype or not arr.flags.c_contiguous or arr.base is not None
-                or not arr.flags.writeable):
-            arr = np.array(arr, dtype=dtype, order="C", copy=True)
-        return arr
+        out[...] = arr
+        return out
 
 
 class ManagedArray:

@@ -9,12 +9,15 @@ predicted to come next ahead of use.
 Budget accounting is double-booked (VII-4.4): a block being written stays in
 ``resident_bytes`` until its write completes and is also counted in
 ``pending_out_bytes``; a block being read is counted in ``resident_bytes`` (its buffer
-exists) and in ``pending_in_bytes``. ``resident_bytes`` never exceeds the limit.
+exists) and in ``pending_in_bytes``. Buffers of evicted blocks are kept for the next
+load (``pooled_bytes``, see :mod:`ooc._pool`); ``resident_bytes + pooled_bytes`` never
+exceeds the limit.
 """
 
 from __future__ import annotations
 
 import os
+import sys
 import threading
 import time
 from collections import deque
@@ -26,6 +29,7 @@ import numpy as np
 from ._block import ABSENT, FREED, LOADING, RESIDENT, WRITING, ZEROS, Block, FillOrigin, Origin
 from ._errors import OOCError, OutOfMemoryBudget, SwapFullError
 from ._handles import AdhereTo, ManagedPtr, adhere_to, ingredients
+from ._pool import BufferPool, shaped
 from ._stats import Counters, TraceRecorder
 from .config import parse_size
 from .prefetch import CyclicStrategy, IOPool, PreemptiveBudget
@@ -114,6 +118,7 @@ class MemoryManager:
             swap._reclaim = self._reclaim
         self._waiters = 0
         self._reserving = 0  # bytes that pins wait for
+        self._pool = BufferPool()  # evicted block buffers, counted in pooled_bytes
         self._graveyard: deque[Block] = deque()  # blocks whose handle was collected
         self._io_error: BaseException | None = None
         self.closed = False
@@ -125,7 +130,9 @@ class MemoryManager:
         Returns
         -------
         dict
-            Bytes: ``resident_bytes`` (block buffers in memory), ``peak_resident_bytes``,
+            Bytes: ``resident_bytes`` (block buffers in use), ``pooled_bytes`` (buffers of
+            evicted blocks kept for reuse), ``peak_resident_bytes`` (peak of the two
+            together, the memory the manager held),
             ``pinned_bytes``, ``swapped_bytes`` (stored in swap), ``pending_bytes``
             (``pending_in_bytes`` being read + ``pending_out_bytes`` being written),
             ``preemptive_bytes`` (loaded ahead and not used yet), ``bytes_read`` /
@@ -193,9 +200,11 @@ class MemoryManager:
             while self._c.pending_in_bytes or self._c.pending_out_bytes:
                 self._wait()
             for b in list(self._ring):
-                b.data = b.ro = None
+                b.data = b.ro = b.raw = None
                 b.state = FREED
+            self._pool.clear()
             self._c.resident_bytes = self._c.swapped_bytes = self._c.preemptive_bytes = 0
+            self._c.pooled_bytes = 0
             self._preemptive.clear()
             self._cond.notify_all()
         if self._swap is not None:
@@ -244,27 +253,30 @@ class MemoryManager:
         with lock:
             if self.closed:
                 raise OOCError("the memory manager is closed")
-            self._reserve(n)
+            raw = self._reserve(n)
             if n <= _SMALL_COPY:  # copying is cheaper than taking the lock twice more
                 try:
-                    b.data = np.array(array, order="C", copy=True)
+                    data = shaped(raw, n, b.shape, b.dtype)
+                    data[...] = array
                 except BaseException:
-                    self._unreserve(n)
+                    self._unreserve(n, raw)
                     raise
-                self._finish_resident(b)
+                self._finish_resident(b, data)
                 return b
         try:
-            data = np.array(array, order="C", copy=True)
+            data = shaped(raw, n, b.shape, b.dtype)
+            data[...] = array
         except BaseException:
             with lock:
-                self._unreserve(n)
+                self._unreserve(n, raw)
             raise
         with lock:
-            b.data = data
-            self._finish_resident(b)
+            self._finish_resident(b, data)
         return b
 
-    def _finish_resident(self, b: Block) -> None:
+    def _finish_resident(self, b: Block, data: np.ndarray) -> None:
+        b.data = data
+        b.raw = data.base
         b.state = RESIDENT
         b.dirty = True
         self._ring.add_resident(b)
@@ -275,13 +287,15 @@ class MemoryManager:
     def _adopt(self, b: Block, array: np.ndarray) -> None:
         """Give a new block a copy of ``array`` as its resident content."""
         with self._lock:
-            self._reserve(b.nbytes)
+            raw = self._reserve(b.nbytes)
             try:
-                data = np.array(array, dtype=b.dtype, order="C", copy=True)
+                data = shaped(raw, b.nbytes, b.shape, b.dtype)
+                data[...] = array
             except BaseException:
-                self._unreserve(b.nbytes)
+                self._unreserve(b.nbytes, raw)
                 raise
             b.data = data
+            b.raw = data.base
             b.state = RESIDENT
             b.dirty = True
             b.origin = None
@@ -302,7 +316,7 @@ class MemoryManager:
             raise OOCError("cannot free a block while it is pinned")
         c = self._c
         if b.state == RESIDENT:
-            c.resident_bytes -= b.nbytes
+            self._release_data(b)
         if b.preemptive:
             self._unmark_preemptive(b)
         if b.extents is not None:
@@ -310,7 +324,7 @@ class MemoryManager:
             c.swapped_bytes -= b.nbytes
             b.extents = None
         self._ring.remove(b)
-        b.data = b.ro = None
+        b.data = b.ro = b.raw = None
         b.origin = None
         b.state = FREED
         c.blocks -= 1
@@ -393,16 +407,19 @@ class MemoryManager:
                     # Never written and no source, or about to be overwritten: materialise
                     # the fill (or an empty buffer) here, without I/O.
                     self._ring.access(b)
-                    self._reserve(n)
+                    raw = self._reserve(n)
                     if b.state != ABSENT:
-                        self._unreserve(n)
+                        self._unreserve(n, raw)
                         continue
                     try:
-                        b.data = (np.empty(b.shape, b.dtype) if discard
-                                  else (b.origin or ZEROS).load(b.okey, b.shape, b.dtype))
+                        data = shaped(raw, n, b.shape, b.dtype)
+                        if not discard:
+                            data = (b.origin or ZEROS).load(b.okey, b.shape, b.dtype, data)
                     except BaseException:
-                        self._unreserve(n)
+                        self._unreserve(n, raw)
                         raise
+                    b.data = data
+                    b.raw = data.base
                     b.ro = None
                     b.state = RESIDENT
                     c.materialized += 1
@@ -416,9 +433,9 @@ class MemoryManager:
                     if decay:
                         self._decay(decay)
                     self._ring.access(b)
-                self._reserve(n)
+                raw = self._reserve(n)
                 if b.state != ABSENT:  # someone else started loading it while we waited
-                    self._unreserve(n)
+                    self._unreserve(n, raw)
                     continue
                 if not b.seg:
                     self._ring.access(b)
@@ -428,11 +445,11 @@ class MemoryManager:
                 break
         t0 = self._clock()
         try:
-            data = self._load(b)
+            data = self._load(b, raw)
         except BaseException:
             with self._lock:
                 c.pending_in_bytes -= n
-                self._unreserve(n)
+                self._unreserve(n, raw)
                 b.state = ABSENT
                 self._ring.leave_segment(b)
                 self._cond.notify_all()
@@ -441,6 +458,7 @@ class MemoryManager:
             c.demand_load_seconds += self._clock() - t0
             c.pending_in_bytes -= n
             b.data = data
+            b.raw = data.base
             b.ro = None
             b.state = RESIDENT
             self._record()
@@ -459,17 +477,17 @@ class MemoryManager:
         b.dirty = True
         return b.data  # type: ignore[return-value]
 
-    def _load(self, b: Block) -> np.ndarray:
-        """Read a block's content into a fresh array (no lock held; b is LOADING)."""
+    def _load(self, b: Block, raw: np.ndarray | None) -> np.ndarray:
+        """Read a block's content into ``raw`` or a new buffer (no lock; b is LOADING)."""
+        out = shaped(raw, b.nbytes, b.shape, b.dtype)
         if b.extents is not None:
-            out = np.empty(b.shape, b.dtype)
             self._swap.read(b.extents, out)  # type: ignore[union-attr]
             with self._lock:
                 self._c.swap_ins += 1
                 self._c.bytes_read += b.nbytes
             return out
         origin = b.origin if b.origin is not None else ZEROS
-        out = origin.load(b.okey, b.shape, b.dtype)
+        out = origin.load(b.okey, b.shape, b.dtype, out)
         if out.shape != b.shape or out.dtype != b.dtype or not out.flags.c_contiguous:
             raise OOCError(f"the source of a block gave shape {out.shape}, dtype {out.dtype}; "
                            f"expected C-contiguous {b.shape}, {b.dtype}")
@@ -490,13 +508,51 @@ class MemoryManager:
             self._waiters -= 1
             self._c.wait_seconds += self._clock() - t0
 
-    def _unreserve(self, n: int) -> None:
-        self._c.resident_bytes -= n
+    def _unreserve(self, n: int, raw: np.ndarray | None = None) -> None:
+        c = self._c
+        c.resident_bytes -= n
+        if raw is not None:
+            self._pool.put(raw)
+            c.pooled_bytes += n
         if self._waiters:
             self._cond.notify_all()
 
-    def _reserve(self, n: int) -> None:
-        """Book ``n`` bytes of memory, evicting and waiting as needed (lock held)."""
+    def _book(self, n: int) -> np.ndarray | None:
+        """Book ``n`` bytes that fit (``resident + n <= limit``): a pooled buffer of that
+        size if there is one (returned), else room made by releasing pooled buffers."""
+        c = self._c
+        raw = self._pool.take(n)
+        if raw is not None:
+            c.pooled_bytes -= n
+        else:
+            over = c.resident_bytes + c.pooled_bytes + n - self.limit
+            if over > 0:
+                c.pooled_bytes -= self._pool.drop(over)
+        c.resident_bytes += n
+        held = c.resident_bytes + c.pooled_bytes
+        if held > c.peak_resident_bytes:
+            c.peak_resident_bytes = held
+        return raw
+
+    def _release_data(self, b: Block) -> None:
+        """Take a block's buffer out of use; keep it for reuse unless something else
+        still refers to it (a view the user kept beyond its pin)."""
+        data, raw = b.data, b.raw
+        b.data = b.ro = b.raw = None
+        c = self._c
+        c.resident_bytes -= b.nbytes
+        # References: ``data`` here and the argument; ``raw`` here, data.base, argument.
+        if raw is not None and data is not None and data.base is raw \
+                and sys.getrefcount(data) == 2 and sys.getrefcount(raw) == 3:
+            del data
+            self._pool.put(raw)
+            c.pooled_bytes += b.nbytes
+
+    def _reserve(self, n: int) -> np.ndarray | None:
+        """Book ``n`` bytes of memory, evicting and waiting as needed (lock held).
+
+        Returns a pooled buffer of ``n`` bytes to load into, or None (allocate one).
+        """
         c = self._c
         limit = self.limit
         while True:
@@ -506,10 +562,7 @@ class MemoryManager:
                 error, self._io_error = self._io_error, None
                 raise error
             if c.resident_bytes + n <= limit:
-                c.resident_bytes += n
-                if c.resident_bytes > c.peak_resident_bytes:
-                    c.peak_resident_bytes = c.resident_bytes
-                return
+                return self._book(n)
             need = c.resident_bytes + n - limit - c.pending_out_bytes
             if need > 0:
                 self._evict(need, preemptive_too=True)
@@ -557,22 +610,21 @@ class MemoryManager:
         if b.preemptive:
             self._unmark_preemptive(b)
         if clean:
-            b.data = b.ro = None
+            self._release_data(b)
             b.state = ABSENT
-            c.resident_bytes -= n
             c.dropped_clean += 1
             if self._waiters:
                 self._cond.notify_all()
             return n
         b.state = WRITING
         c.pending_out_bytes += n
-        data = b.data
-        self._io.submit(lambda: self._write_job(b, data))
+        self._io.submit(lambda b=b: self._write_job(b))
         return n
 
-    def _write_job(self, b: Block, data: np.ndarray) -> None:
+    def _write_job(self, b: Block) -> None:
+        # The buffer is reached through b only, so that it can be reused afterwards.
         try:
-            self._swap.write(b.extents, data)  # type: ignore[union-attr, arg-type]
+            self._swap.write(b.extents, b.data)  # type: ignore[union-attr, arg-type]
             error = None
         except BaseException as exc:  # reported to the next request for memory
             error = exc
@@ -580,11 +632,10 @@ class MemoryManager:
             c = self._c
             c.pending_out_bytes -= b.nbytes
             if error is None:
-                b.data = b.ro = None
+                self._release_data(b)
                 b.state = ABSENT
                 b.dirty = False
                 b.origin = None  # the swap copy is the content now
-                c.resident_bytes -= b.nbytes
                 c.swap_outs += 1
                 c.bytes_written += b.nbytes
             else:
@@ -661,20 +712,19 @@ class MemoryManager:
                         return
                 if c.resident_bytes + want > self.limit:
                     return  # a write completion will pump again
-            c.resident_bytes += n
-            if c.resident_bytes > c.peak_resident_bytes:
-                c.peak_resident_bytes = c.resident_bytes
+            raw = self._book(n)
             b.state = LOADING
             b.preemptive = True
             self._preemptive[b] = None
             c.preemptive_bytes += n
             c.pending_in_bytes += n
             c.preemptive_loads += 1
-            self._io.submit(lambda b=b: self._preload_job(b))
+            self._io.submit(lambda b=b, raw=raw: self._preload_job(b, raw))
 
-    def _preload_job(self, b: Block) -> None:
+    def _preload_job(self, b: Block, raw: np.ndarray | None) -> None:
+        data = None
         try:
-            data = self._load(b)
+            data = self._load(b, raw)
             error = False
         except BaseException:  # the demand load will meet and raise the same error
             error = True
@@ -686,9 +736,10 @@ class MemoryManager:
                 if b.preemptive:
                     self._unmark_preemptive(b)
                 if not self.closed:
-                    self._unreserve(b.nbytes)
+                    self._unreserve(b.nbytes, data.base if data is not None else raw)
             else:
                 b.data = data
+                b.raw = data.base  # type: ignore[union-attr]
                 b.ro = None
                 b.state = RESIDENT
             self._record()

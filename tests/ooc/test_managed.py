@@ -274,3 +274,32 @@ def test_write_error_is_reported_and_data_kept(make_manager):
     for i, p in enumerate(ptrs):
         with ooc.adhere_to(p, const=True) as a:
             assert (a == i + 1).all()
+
+
+def test_evicted_buffers_are_reused_unless_still_referenced(make_manager):
+    import weakref
+
+    m = make_manager(16 * KIB, preemptive_fraction=0)
+    ptrs = [ooc.ManagedPtr(4 * KIB, np.uint8, manager=m) for _ in range(8)]
+    for i, p in enumerate(ptrs):
+        with ooc.adhere_to(p) as a:
+            a[:] = i
+    for p in ptrs:  # every block gets a swap copy, so evictions below are clean drops
+        with ooc.adhere_to(p, const=True):
+            pass
+    resident = [p for p in ptrs if p.resident]
+    first = weakref.ref(resident[0]._b.raw)
+    with ooc.adhere_to(resident[1], const=True) as kept:  # a view kept past its pin
+        pass
+    kept_value = int(kept[0])
+    kept_raw = weakref.ref(resident[1]._b.raw)
+    for p in ptrs:
+        with ooc.adhere_to(p, const=True) as a:
+            assert (a == ptrs.index(p)).all()
+    s = m.stats()
+    assert s["resident_bytes"] + s["pooled_bytes"] <= m.limit
+    # The first buffer went back to the pool and now holds another block.
+    assert first() is not None and any(p._b.raw is first() for p in ptrs)
+    # The buffer under the kept view was not reused: the view still shows its block.
+    assert (kept == kept_value).all()
+    assert not any(p._b.raw is kept_raw() for p in ptrs if p.resident and p is not resident[1])
