@@ -36,7 +36,8 @@ __all__ = [
 ]
 
 #: Number of intervals of the table in u = (b/H)^2; 2^16 keeps the linear interpolation
-#: within ~1e-9 of the peak value while the table (512 KiB) still fits in L2 cache.
+#: within ~3e-9 of the peak value while the table (512 KiB) stays cache-sized, and under
+#: numba's limit (1 MB) for constant arrays in functions cached on disk.
 TABLE_SIZE: int = 1 << 16
 
 # Breaks of the piecewise polynomial kernels (a superset for all of them).
