@@ -40,6 +40,11 @@ def main() -> None:
     parser.add_argument("--budget", default="512MiB", help="ooc memory budget")
     parser.add_argument("--rtol", type=float, default=1e-8)
     parser.add_argument(
+        "--baseline",
+        action="store_true",
+        help="also solve the isotropic step with scipy's CG on the explicit CSR matrix",
+    )
+    parser.add_argument(
         "--cases",
         default="isotropic:cg,isotropic:bicgstab,isotropised:cg,isotropised:bicgstab,"
         "anisotropic:bicgstab,anisotropic:cg",
@@ -120,6 +125,33 @@ def main() -> None:
             f"{wall / products:>9.2f} {error:>10.1e}"
         )
     print(memory_status())
+    if args.baseline:
+        from scipy.sparse.linalg import cg as scipy_cg
+
+        operator = conduction_operator(
+            positions, masses, rho, hsml, dt, 1.0, box_size=1.0, neighbours=lists
+        )
+        start = time.perf_counter()
+        matrix = operator.to_sparse()
+        built = time.perf_counter() - start
+        counter = {"iterations": 0}
+
+        def count(_: np.ndarray) -> None:
+            counter["iterations"] += 1
+
+        start = time.perf_counter()
+        solution, info = scipy_cg(
+            matrix, masses * energy, x0=energy.copy(), rtol=args.rtol, callback=count
+        )
+        wall = time.perf_counter() - start
+        error = abs(float(np.sum(masses * solution)) / before - 1.0)
+        print(
+            f"baseline: explicit CSR matrix ({matrix.nnz * 12 / 2**30:.2f} GiB) built in "
+            f"{built:.1f} s; scipy cg (no preconditioner) info {info}, "
+            f"{counter['iterations']} iterations, {wall:.1f} s, "
+            f"{wall / max(counter['iterations'], 1):.2f} s/iteration, energy err {error:.1e}; "
+            f"{memory_status()}"
+        )
     if manager is not None:
         stats = manager.stats()
         print(
