@@ -55,7 +55,7 @@ class Block:
 
     __slots__ = (
         "data", "dirty", "dtype", "extents", "hot", "nbytes", "next", "okey", "origin", "pins",
-        "preemptive", "prev", "raw", "ro", "seg", "shape", "state",
+        "preemptive", "prev", "ro", "seg", "shape", "state",
     )  # fmt: skip
 
     def __init__(self, shape: tuple[int, ...], dtype: np.dtype, origin: Origin | None,
@@ -64,7 +64,6 @@ class Block:
         self.dtype = dtype
         self.nbytes = math.prod(shape) * dtype.itemsize
         self.data: np.ndarray | None = None
-        self.raw: np.ndarray | None = None  # the uint8 buffer that data views (reused)
         self.ro: np.ndarray | None = None  # read-only view, made on the first const pin
         self.pins = 0
         self.state = ABSENT

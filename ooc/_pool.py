@@ -12,15 +12,23 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["BufferPool", "shaped"]
+__all__ = ["POOL_MIN_BYTES", "BufferPool", "shaped"]
 
 _U8 = np.dtype(np.uint8)
 
 
+POOL_MIN_BYTES = 128 << 10
+"""Blocks smaller than this get plain arrays: malloc serves them well, and a separate
+buffer object would add about 100 bytes of bookkeeping per block."""
+
+
 def shaped(raw: np.ndarray | None, nbytes: int, shape: tuple[int, ...],
            dtype: np.dtype) -> np.ndarray:
-    """A block array over ``raw`` (a new buffer when None) of ``nbytes`` bytes."""
+    """A block array over ``raw``, or over a new buffer of ``nbytes`` bytes when None
+    (a plain array for blocks below :data:`POOL_MIN_BYTES`, which are not pooled)."""
     if raw is None:
+        if nbytes < POOL_MIN_BYTES:
+            return np.empty(shape, dtype)
         raw = np.empty(nbytes, _U8)
     return raw.view(dtype).reshape(shape)
 

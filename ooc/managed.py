@@ -200,7 +200,7 @@ class MemoryManager:
             while self._c.pending_in_bytes or self._c.pending_out_bytes:
                 self._wait()
             for b in list(self._ring):
-                b.data = b.ro = b.raw = None
+                b.data = b.ro = None
                 b.state = FREED
             self._pool.clear()
             self._c.resident_bytes = self._c.swapped_bytes = self._c.preemptive_bytes = 0
@@ -276,7 +276,6 @@ class MemoryManager:
 
     def _finish_resident(self, b: Block, data: np.ndarray) -> None:
         b.data = data
-        b.raw = data.base
         b.state = RESIDENT
         b.dirty = True
         self._ring.add_resident(b)
@@ -295,7 +294,6 @@ class MemoryManager:
                 self._unreserve(b.nbytes, raw)
                 raise
             b.data = data
-            b.raw = data.base
             b.state = RESIDENT
             b.dirty = True
             b.origin = None
@@ -324,7 +322,7 @@ class MemoryManager:
             c.swapped_bytes -= b.nbytes
             b.extents = None
         self._ring.remove(b)
-        b.data = b.ro = b.raw = None
+        b.data = b.ro = None
         b.origin = None
         b.state = FREED
         c.blocks -= 1
@@ -419,7 +417,6 @@ class MemoryManager:
                         self._unreserve(n, raw)
                         raise
                     b.data = data
-                    b.raw = data.base
                     b.ro = None
                     b.state = RESIDENT
                     c.materialized += 1
@@ -458,7 +455,6 @@ class MemoryManager:
             c.demand_load_seconds += self._clock() - t0
             c.pending_in_bytes -= n
             b.data = data
-            b.raw = data.base
             b.ro = None
             b.state = RESIDENT
             self._record()
@@ -537,12 +533,13 @@ class MemoryManager:
     def _release_data(self, b: Block) -> None:
         """Take a block's buffer out of use; keep it for reuse unless something else
         still refers to it (a view the user kept beyond its pin)."""
-        data, raw = b.data, b.raw
-        b.data = b.ro = b.raw = None
+        data = b.data
+        b.data = b.ro = None
         c = self._c
         c.resident_bytes -= b.nbytes
+        raw = data.base if data is not None else None
         # References: ``data`` here and the argument; ``raw`` here, data.base, argument.
-        if raw is not None and data is not None and data.base is raw \
+        if isinstance(raw, np.ndarray) and raw.base is None and raw.dtype == np.uint8 \
                 and sys.getrefcount(data) == 2 and sys.getrefcount(raw) == 3:
             del data
             self._pool.put(raw)
@@ -739,7 +736,6 @@ class MemoryManager:
                     self._unreserve(b.nbytes, data.base if data is not None else raw)
             else:
                 b.data = data
-                b.raw = data.base  # type: ignore[union-attr]
                 b.ro = None
                 b.state = RESIDENT
             self._record()

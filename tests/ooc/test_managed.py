@@ -279,8 +279,11 @@ def test_write_error_is_reported_and_data_kept(make_manager):
 def test_evicted_buffers_are_reused_unless_still_referenced(make_manager):
     import weakref
 
-    m = make_manager(16 * KIB, preemptive_fraction=0)
-    ptrs = [ooc.ManagedPtr(4 * KIB, np.uint8, manager=m) for _ in range(8)]
+    from ooc._pool import POOL_MIN_BYTES
+
+    size = POOL_MIN_BYTES  # smaller blocks are plain arrays, not pooled
+    m = make_manager(4 * size, preemptive_fraction=0)
+    ptrs = [ooc.ManagedPtr(size, np.uint8, manager=m) for _ in range(8)]
     for i, p in enumerate(ptrs):
         with ooc.adhere_to(p) as a:
             a[:] = i
@@ -288,18 +291,24 @@ def test_evicted_buffers_are_reused_unless_still_referenced(make_manager):
         with ooc.adhere_to(p, const=True):
             pass
     resident = [p for p in ptrs if p.resident]
-    first = weakref.ref(resident[0]._b.raw)
+    first = weakref.ref(resident[0]._b.data.base)
     with ooc.adhere_to(resident[1], const=True) as kept:  # a view kept past its pin
         pass
     kept_value = int(kept[0])
-    kept_raw = weakref.ref(resident[1]._b.raw)
+    kept_raw = weakref.ref(kept.base)
     for p in ptrs:
         with ooc.adhere_to(p, const=True) as a:
             assert (a == ptrs.index(p)).all()
     s = m.stats()
     assert s["resident_bytes"] + s["pooled_bytes"] <= m.limit
+    held = [p._b.data.base for p in ptrs if p.resident]
     # The first buffer went back to the pool and now holds another block.
-    assert first() is not None and any(p._b.raw is first() for p in ptrs)
+    assert first() is not None and any(raw is first() for raw in held)
     # The buffer under the kept view was not reused: the view still shows its block.
     assert (kept == kept_value).all()
-    assert not any(p._b.raw is kept_raw() for p in ptrs if p.resident and p is not resident[1])
+    assert kept_raw() is kept.base
+    assert not any(raw is kept.base for raw, p in zip(held, [p for p in ptrs if p.resident],
+                                                        strict=True) if p is not resident[1])
+    small = ooc.ManagedPtr(1000, np.uint8, manager=m)
+    with ooc.adhere_to(small) as a:
+        assert a.base is None  # small blocks are plain arrays
