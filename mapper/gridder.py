@@ -38,6 +38,8 @@ _IN_CORE_FRACTION = 0.5
 _SLAB_FRACTION = 1.0 / 16.0
 # Bucket blocks are sealed into ooc blocks once they hold this many particles.
 _BUCKET_PARTICLES = 1 << 15
+# Particles handed to one slab-deposit call (at most about 12 MiB of records).
+_DEPOSIT_BATCH = 1 << 18
 # Inputs of at least this many chunks (or of unknown length) show a progress bar.
 _PROGRESS_MIN_CHUNKS = 16
 _METHODS = ("snsb", "sph", "broadened", "ngp", "cic", "tsc")
@@ -285,16 +287,26 @@ class Gridder:
                 )
 
     def _bucket_parts(self, bucket: _Bucket) -> Iterable[tuple]:
-        # Sealed blocks are pinned one at a time (const: never written back), deposited
-        # while pinned (the consumer runs inside this generator's with-block) and freed.
+        # Sealed blocks are pinned one at a time (const: never written back), copied
+        # into a batch and freed; a batch goes to the deposit once it holds
+        # _DEPOSIT_BATCH particles, because every deposit call zeroes and reduces
+        # thread-private copies of the slab (costly for small calls).
+        batch: list[np.ndarray] = []
+        n_batch = 0
         while bucket.blocks:
-            block, _ = bucket.blocks.pop(0)
+            block, n = bucket.blocks.pop(0)
             with ooc.adhere_to(block, const=True) as records:
-                yield self._unpack(records)
+                batch.append(np.array(records))
             _free(block)
-        while bucket.pending:
-            yield self._unpack(bucket.pending.pop(0))
+            n_batch += n
+            if n_batch >= _DEPOSIT_BATCH:
+                yield self._unpack(np.concatenate(batch, axis=1))
+                batch, n_batch = [], 0
+        batch.extend(bucket.pending)
+        bucket.pending.clear()
         bucket.n_pending = 0
+        if batch:
+            yield self._unpack(np.concatenate(batch, axis=1))
 
     def _pass(self) -> None:
         for s, bucket in enumerate(self._buckets):
