@@ -73,7 +73,8 @@ class _Store:
             return array
         import ooc
 
-        rows = max(4096, -(-array.shape[0] // self.n_pieces))
+        # At least 1 MiB per block: smaller ones come from the fragmenting malloc heap.
+        rows = max((1 << 20) // array.dtype.itemsize, -(-array.shape[0] // self.n_pieces))
         return ooc.ManagedArray.from_numpy(array, block_rows=rows, manager=self.manager)
 
     def output(self, n: int) -> Any:
