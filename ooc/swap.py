@@ -1,10 +1,13 @@
 """Swap storage: one private swap file per manager, addressed through a free-chunk list.
 
-The swap file lives in a private directory (mode 0700) made inside ``swap_dir``; the file
-itself is 0600. Both are removed by :meth:`FileSwap.close`, which also runs at interpreter
-exit and when the object is collected, so neither normal ends nor exceptions leave swap
-files behind. Reads and writes are ``os.preadv``/``os.pwritev`` straight into the numpy
-buffers (they release the GIL).
+The swap file is made in a private directory (mode 0700) inside ``swap_dir``, itself 0600,
+and is unlinked right after it is opened: only the file descriptor keeps it, so the kernel
+frees its space when the descriptor is closed or the process dies, even by SIGKILL or the
+OOM killer. The empty private directory stays while the swap is open (it names the swap's
+place in statistics, errors and policy calls) and is removed by :meth:`FileSwap.close`,
+which also runs at interpreter exit and when the object is collected; a killed process
+leaves at most that empty directory, never swap data. Reads and writes are
+``os.preadv``/``os.pwritev`` straight into the numpy buffers (they release the GIL).
 """
 
 from __future__ import annotations
@@ -12,7 +15,6 @@ from __future__ import annotations
 import contextlib
 import errno
 import os
-import shutil
 import tempfile
 import weakref
 from collections.abc import Callable
@@ -46,12 +48,23 @@ def _transfer(extents: list[Extent], array: np.ndarray,
     return pos
 
 
-def _remove(fd: int, path: str, directory: str) -> None:
+def _open_unlinked(path: str) -> int:
+    """Create ``path`` (0600, must not exist), unlink it at once; return its descriptor."""
+    fd = os.open(path, os.O_RDWR | os.O_CREAT | os.O_EXCL, 0o600)
+    try:
+        os.unlink(path)
+    except OSError:
+        os.close(fd)
+        raise
+    return fd
+
+
+def _remove(fd: int, directory: str) -> None:
+    # Closing the descriptor frees the unlinked file's space; the directory is then empty.
     with contextlib.suppress(OSError):
         os.close(fd)
-    for remove, target in ((os.unlink, path), (os.rmdir, directory)):
-        with contextlib.suppress(OSError):
-            remove(target)
+    with contextlib.suppress(OSError):
+        os.rmdir(directory)
 
 
 class FileSwap:
@@ -96,9 +109,14 @@ class FileSwap:
         self.drop_cache = drop_cache and hasattr(os, "posix_fadvise")
         self._reclaim = reclaim
         self.directory = tempfile.mkdtemp(prefix="sphooc-swap-", dir=parent)  # mode 0700
-        self.path = os.path.join(self.directory, "swap.0")
-        self._fd = os.open(self.path, os.O_RDWR | os.O_CREAT | os.O_EXCL, 0o600)
-        self._finalizer = weakref.finalize(self, _remove, self._fd, self.path, self.directory)
+        self.path = os.path.join(self.directory, "swap.0")  # the name it had; now unlinked
+        try:
+            self._fd = _open_unlinked(self.path)
+        except OSError:
+            with contextlib.suppress(OSError):
+                os.rmdir(self.directory)
+            raise
+        self._finalizer = weakref.finalize(self, _remove, self._fd, self.directory)
         if swap_size is None:
             swap_size = swap_limit if swap_limit is not None else self._disk_free()
         if swap_limit is not None:
@@ -127,7 +145,9 @@ class FileSwap:
         return self._free.chunks
 
     def _disk_free(self) -> int:
-        return shutil.disk_usage(self.directory).free
+        # Free space of the file system holding the (unlinked) swap file, unprivileged.
+        st = os.fstatvfs(self._fd)
+        return st.f_bavail * st.f_frsize
 
     def allocate(self, nbytes: int) -> list[Extent]:
         """Reserve room for ``nbytes``: first fit, split over gaps, drop const copies, policy.
@@ -204,11 +224,11 @@ class FileSwap:
     def _pread(self, view: memoryview, offset: int) -> int:
         n = os.preadv(self._fd, [view], offset)
         if n == 0:
-            raise OSError(f"swap file {self.path} ends before offset {offset}")
+            raise OSError(f"swap file {self.path} (unlinked) ends before offset {offset}")
         return n
 
     def close(self) -> None:
-        """Remove the swap file and its directory."""
+        """Close the swap file (freeing its space) and remove its private directory."""
         self._finalizer()
 
     @property

@@ -26,11 +26,14 @@ def test_private_directory_and_file(tmp_path):
     swap = FileSwap(str(tmp_path), swap_limit=1 << 20)
     try:
         assert stat.S_IMODE(os.stat(swap.directory).st_mode) == 0o700
-        assert stat.S_IMODE(os.stat(swap.path).st_mode) == 0o600
+        opened = os.fstat(swap._fd)
+        assert stat.S_IMODE(opened.st_mode) == 0o600
+        assert opened.st_nlink == 0  # unlinked at once: only the descriptor holds it
+        assert not os.path.exists(swap.path) and os.listdir(swap.directory) == []
         assert os.path.dirname(swap.directory) == str(tmp_path)
     finally:
         swap.close()
-    assert not os.path.exists(swap.path) and not os.path.exists(swap.directory)
+    assert not os.path.exists(swap.directory)
     assert swap.closed
 
 
