@@ -67,7 +67,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
     try:
         return int(args.func(args) or 0)
-    except (ValueError, OSError, KeyError, MemoryError) as error:
+    except (ValueError, OSError, KeyError, IndexError, MemoryError) as error:
         # Bad input and out-of-budget errors are the user's to fix: one clear line.
         print(f"sphooc {args.command}: error: {error}", file=sys.stderr)
         return 1

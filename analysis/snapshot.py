@@ -210,6 +210,70 @@ class Snapshot:
     def _with_filters(self, filters: tuple[Any, ...]) -> Snapshot:
         return Snapshot(self._store, self._types, filters)
 
+    def halo(
+        self,
+        index: int,
+        radius: Any = "Group_R_Crit200",
+        centre: Any = "GroupPos",
+        *,
+        catalogue: Any = None,
+        species: str = "dm",
+    ) -> Snapshot:
+        """All particles, of every type, in a (periodic) sphere about a halo.
+
+        Parameters
+        ----------
+        index : int
+            Group number in the catalogue (``load(..., catalogue=...)`` or ``catalogue``).
+        radius : str or float or astropy.units.Quantity
+            A catalogue radius column (``"Group_R_Crit200"``, ``"Group_R_Mean200"``, ...;
+            computed from the particles when missing or 0), a number (code units) or a
+            length Quantity.
+        centre : str or array_like
+            ``"GroupPos"`` (or another position column), ``"shrinking_sphere"``,
+            ``"potential_min"``, or a position (code units or Quantity).
+        catalogue : optional
+            A group catalogue or :class:`analysis.halos.FoFCatalogue`; default
+            :attr:`catalogue`.
+        species : str
+            The species a FoF catalogue was made from (for its size checks).
+
+        Returns
+        -------
+        Snapshot
+            A lazy selection of the sphere.
+        """
+        from analysis.halos import select_halo
+
+        return select_halo(self, index, radius=radius, centre=centre, catalogue=catalogue,
+                           species=species)
+
+    def group(
+        self, index: int, *, subhalo: bool = False, catalogue: Any = None, species: str = "dm"
+    ) -> Snapshot:
+        """A group's (or subhalo's) member particles, by catalogue offsets, without a scan.
+
+        Parameters
+        ----------
+        index : int
+            Group (or subhalo) number.
+        subhalo : bool
+            Take a subhalo instead of a group.
+        catalogue : optional
+            As for :meth:`halo`.
+        species : str
+            As for :meth:`halo`.
+
+        Returns
+        -------
+        Snapshot
+            A lazy selection of the members.
+        """
+        from analysis.halos import group_particles
+
+        return group_particles(self, index, catalogue=catalogue, species=species,
+                               subhalo=subhalo)
+
     def index(self, number: int) -> np.ndarray | None:
         """Rows of type ``number`` in this view (sorted), or None for all of them.
 
