@@ -21,6 +21,11 @@ import astropy.units as u
 import numpy as np
 from numba import njit
 
+from mapper.kernels import kernel_function
+
+# The cubic spline with support H = 1, 3D normalisation (the kernel of Gadget snapshots).
+_cubic_spline_3d = kernel_function("cubic_spline", 3)
+
 __all__ = [
     "Profile",
     "circular_velocity",
@@ -283,23 +288,13 @@ def _kernel_mass_inside(radius: float, d: float, h: float, nodes: np.ndarray,
     for k in range(nodes.shape[0]):
         r = mid + half * nodes[k]
         if d < 1e-12 * h:
-            total += node_weights[k] * 4.0 * np.pi * r * r * _spline(r / h) / h**3
+            total += node_weights[k] * 4.0 * np.pi * r * r * _cubic_spline_3d(r / h) / h**3
         else:
             a = abs(r - d) / h
             b = min((r + d) / h, 1.0)
             if b > a:
                 total += node_weights[k] * 2.0 * np.pi * r / d * (_g(b) - _g(a)) / h
     return total * half
-
-
-@njit(cache=True)
-def _spline(q: float) -> float:
-    # Cubic spline with support 1 (Gadget convention), 3D normalisation 8 / pi.
-    if q < 0.5:
-        return 8.0 / np.pi * (1.0 - 6.0 * q * q + 6.0 * q * q * q)
-    if q < 1.0:
-        return 8.0 / np.pi * 2.0 * (1.0 - q) ** 3
-    return 0.0
 
 
 @njit(cache=True)
