@@ -227,6 +227,10 @@ class FileSwap:
             raise OSError(f"swap file {self.path} (unlinked) ends before offset {offset}")
         return n
 
+    def fileno(self) -> int:
+        """The swap file's descriptor (the file is unlinked: ``/proc/self/fd/<fd>`` names it)."""
+        return self._fd
+
     def close(self) -> None:
         """Close the swap file (freeing its space) and remove its private directory."""
         self._finalizer()

@@ -26,7 +26,7 @@ def test_private_directory_and_file(tmp_path):
     swap = FileSwap(str(tmp_path), swap_limit=1 << 20)
     try:
         assert stat.S_IMODE(os.stat(swap.directory).st_mode) == 0o700
-        opened = os.fstat(swap._fd)
+        opened = os.fstat(swap.fileno())
         assert stat.S_IMODE(opened.st_mode) == 0o600
         assert opened.st_nlink == 0  # unlinked at once: only the descriptor holds it
         assert not os.path.exists(swap.path) and os.listdir(swap.directory) == []

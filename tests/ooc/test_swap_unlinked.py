@@ -31,7 +31,7 @@ def test_sigkilled_process_leaves_no_swap_file(tmp_path):
             with ooc.adhere_to(p) as a:
                 a[:] = 7
         stats = m.stats()
-        size = os.fstat(m.swap._fd).st_size
+        size = os.fstat(m.swap.fileno()).st_size
         print(stats["swapped_bytes"], size, stats["swap_dir"], flush=True)
         time.sleep(120)
     """)
