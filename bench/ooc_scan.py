@@ -221,7 +221,8 @@ def phase_ooc(a) -> dict:
     out["populate_s"] = t.s
     result("ooc populate (writes to swap)", wall_s=t.s, bw=gbs(rows * COLS * 8 / t.s))
     settle(m, arr, a.budget)
-    swap_path = m.swap.path
+    # The swap file is unlinked while in use; dd reads it through our descriptor.
+    swap_path = f"/proc/{os.getpid()}/fd/{m.swap.fileno()}"
     out["dd_swap_read"] = dd_read(swap_path, rows * COLS * 8)
     result("dd cold read of the ooc swap file", bw=gbs(out["dd_swap_read"]))
     out["const"] = _ooc_pass(m, arr, True, "ooc scan const (from swap)", rows)
