@@ -87,14 +87,13 @@ def validate_chunk(index: int, chunk: Any, ndim: int = 3) -> Chunk:
 
 
 def _is_array_triple(chunks: Any) -> bool:
-    # A triple of array objects (ManagedArray, h5py/zarr datasets, dask is excluded)
-    # whose first member is 2-D: one big particle set to read in blocks.
+    # A triple of array objects (numpy, ManagedArray, h5py/zarr datasets) whose first
+    # member is 2-D: one big particle set to read in blocks.
     if not isinstance(chunks, tuple | list) or len(chunks) != 3:
         return False
     first = chunks[0]
     return (
-        not isinstance(first, np.ndarray)
-        and hasattr(first, "shape")
+        hasattr(first, "shape")
         and hasattr(first, "__getitem__")
         and len(first.shape) == 2
     )
@@ -131,8 +130,8 @@ def iter_chunks(chunks: Iterable[Any] | tuple[Any, Any, Any]) -> Iterator[Any]:
     ----------
     chunks : iterable or tuple
         Either an iterable of ``(positions, smoothing_lengths, amounts)`` triples, or
-        one triple of array objects with a ``shape`` and row slicing
-        (``ooc.ManagedArray``, h5py or zarr datasets) read block by block along the
+        one triple of array objects with a ``shape`` and row slicing (numpy arrays,
+        ``ooc.ManagedArray``, h5py or zarr datasets) read block by block along the
         blocks of the positions array.
 
     Yields

@@ -55,3 +55,10 @@ def test_plain_iterables_pass_through():
     assert n_chunks_hint(chunks) == 2
     assert n_chunks_hint(c for c in chunks) is None
     assert len(list(iter_chunks(iter(chunks)))) == 2
+
+
+def test_numpy_triple_is_one_particle_set():
+    triple = _chunk(7)
+    (block,) = list(iter_chunks(triple))
+    assert n_chunks_hint(triple) == 1
+    assert np.array_equal(block[0], triple[0])
