@@ -29,6 +29,7 @@ import numpy as np
 from ._block import ABSENT, FREED, LOADING, RESIDENT, WRITING, ZEROS, Block, FillOrigin, Origin
 from ._errors import OOCError, OutOfMemoryBudget, SwapFullError
 from ._handles import AdhereTo, ManagedPtr, adhere_to, ingredients
+from ._malloc import tune_allocator
 from ._pool import BufferPool, shaped
 from ._stats import Counters, TraceRecorder
 from .config import parse_size
@@ -96,6 +97,9 @@ class MemoryManager:
         if swap_dir is not None and not os.path.isdir(swap_dir):
             raise FileNotFoundError(f"swap_dir {swap_dir!r} is not a directory")
         self.overcommit = overcommit
+        # Keep the process's memory as honest as the budget: large freed buffers go back
+        # to the system instead of piling up in the C allocator's heaps.
+        tune_allocator()
         self._swap_args = (
             swap_dir,
             None if swap_limit is None else parse_size(swap_limit, "swap_limit"),
