@@ -1,4 +1,4 @@
-"""Neighbour search within SPH kernel supports: numba cell lists, open or periodic boxes.
+"""Neighbour search within SPH kernel supports: a numba k-d tree, open or periodic boxes.
 
 :func:`neighbour_lists` returns compressed sparse rows (CSR): the neighbours of
 particle ``i`` are ``indices[offsets[i]:offsets[i + 1]]``, sorted ascending. In
@@ -20,13 +20,13 @@ from typing import Any, Literal
 import numpy as np
 
 from mapper.kernels import kernel_function
-from solver import _cells
+from solver import _cells, _tree
 
 __all__ = ["CellGrid", "check_box_size", "neighbour_lists"]
 
-# Cells are cut no smaller than the typical support, and no more of them than about
-# this many per particle, so that the grid's own memory stays proportional to n.
-_MAX_CELLS_PER_PARTICLE = 2.0
+# Particles per tree leaf: small enough that a leaf's box hugs its particles, large
+# enough that the walk spends its time on distance tests rather than on nodes.
+_LEAF_SIZE = 64
 
 
 def check_box_size(box_size: float | np.ndarray | None, ndim: int) -> np.ndarray | None:
@@ -100,58 +100,76 @@ def _pad3(array: np.ndarray) -> np.ndarray:
 
 @dataclass(frozen=True, slots=True)
 class CellGrid:
-    """Particles sorted into a regular grid of cells for radius queries.
+    """Particles sorted into the leaves of a balanced k-d tree for radius queries.
 
-    Build it with :meth:`CellGrid.build`. All arrays are three-dimensional internally
-    (missing axes are padded with a single cell).
+    Build it with :meth:`CellGrid.build`. The cells are the tree's nodes: each is cut at
+    the median of its particles along its widest axis, so they follow the particle
+    density and a query of any radius visits few particles beyond those it finds, on
+    uniform and on strongly clustered sets alike. All arrays are three-dimensional
+    internally (missing axes carry zero coordinates).
 
     Attributes
     ----------
     ndim : int
         Dimension of the particle positions (1, 2 or 3).
     sorted_positions : (n, 3) float64
-        Positions in cell order (wrapped into the box when periodic).
+        Positions in tree order (wrapped into the box when periodic).
     order : (n,) int64
         Original index of each sorted particle.
-    cell_start : (ncells + 1,) int64
-        First sorted slot of each cell.
-    ncell, cell_size, low : (3,) arrays
-        Cells per axis, cell edge length and grid origin.
+    rank : (n,) int64
+        Sorted slot of each original particle (inverse of ``order``).
+    node_start, node_stop : (nnodes,) int64
+        Sorted-slot range of each tree node (heap layout: children of node ``i`` are
+        ``2 i + 1`` and ``2 i + 2``).
+    node_low, node_high : (nnodes, 3) float64
+        Tight bounding box of each node's particles.
+    depth : int
+        Number of levels of splits (``2**depth`` leaves).
     box : (3,) float64
         Box length per axis (ones on padded or open axes, unused there).
     periodic : bool
         Whether distances are minimum-image distances.
+    slack : float
+        Length added to pruning distances to absorb rounding (relative 1e-12 of the
+        coordinate scale).
     """
 
     ndim: int
     sorted_positions: np.ndarray
     order: np.ndarray
-    cell_start: np.ndarray
-    ncell: np.ndarray
-    cell_size: np.ndarray
-    low: np.ndarray
+    rank: np.ndarray
+    node_start: np.ndarray
+    node_stop: np.ndarray
+    node_low: np.ndarray
+    node_high: np.ndarray
+    depth: int
     box: np.ndarray
     periodic: bool
+    slack: float
 
     @classmethod
     def build(
         cls,
         positions: np.ndarray,
-        typical_radius: float,
+        typical_radius: float | None = None,
         *,
         box_size: float | np.ndarray | None = None,
+        leaf_size: int = _LEAF_SIZE,
     ) -> CellGrid:
-        """Sort particles into cells of edge about ``typical_radius``.
+        """Sort particles into a k-d tree whose leaves hold at most ``leaf_size`` each.
 
         Parameters
         ----------
         positions : (n, ndim) array_like
             Particle positions, length units; ``ndim`` is 1, 2 or 3.
-        typical_radius : float
-            Typical query radius (e.g. the median support H); queries with other radii
-            work, at a cost growing with (radius / cell edge)**ndim.
+        typical_radius : float, optional
+            Typical query radius (e.g. the median support H). The tree adapts to the
+            particle density and does not need it; when given it must be finite and
+            positive.
         box_size : float or (ndim,) array_like or None
             Periodic box length(s); ``None`` for an open box.
+        leaf_size : int
+            Most particles per leaf.
 
         Returns
         -------
@@ -160,34 +178,30 @@ class CellGrid:
         points = _check_positions(positions)
         n, ndim = points.shape
         box = check_box_size(box_size, ndim)
-        if not (np.isfinite(typical_radius) and typical_radius > 0.0):
+        if typical_radius is not None and not (
+            np.isfinite(typical_radius) and typical_radius > 0.0
+        ):
             raise ValueError(f"typical_radius must be finite and positive, got {typical_radius}")
+        if leaf_size < 1:
+            raise ValueError(f"leaf_size must be positive, got {leaf_size}")
         if box is not None:
             points = np.mod(points, box)
             # np.mod can round a tiny negative coordinate up to exactly the box length.
             points = np.where(points >= box, 0.0, points)
-            low = np.zeros(ndim)
-            extent = box.copy()
-        else:
-            low = points.min(axis=0) if n else np.zeros(ndim)
-            extent = (points.max(axis=0) - low) if n else np.ones(ndim)
-            extent = np.where(extent > 0.0, extent, 1.0)
-        ncell = np.maximum(np.floor(extent / typical_radius), 1).astype(np.int64)
-        max_cells = max(_MAX_CELLS_PER_PARTICLE * n, 1.0)
-        while np.prod(ncell.astype(np.float64)) > max_cells:
-            ncell = np.maximum(ncell // 2, 1)
-        cell_size = extent / ncell
-        coords = np.floor((points - low) / cell_size).astype(np.int64)
-        coords = np.clip(coords, 0, ncell - 1)
-        ncell3 = np.ones(3, dtype=np.int64)
-        ncell3[:ndim] = ncell
-        coords3 = np.zeros((n, 3), dtype=np.int64)
-        coords3[:, :ndim] = coords
-        cell_id = (coords3[:, 0] * ncell3[1] + coords3[:, 1]) * ncell3[2] + coords3[:, 2]
-        order = np.argsort(cell_id, kind="stable").astype(np.int64)
-        counts = np.bincount(cell_id, minlength=int(np.prod(ncell3)))
-        cell_start = np.zeros(counts.size + 1, dtype=np.int64)
-        np.cumsum(counts, out=cell_start[1:])
+        padded = _pad3(points)
+        depth = _tree.tree_depth(n, leaf_size)
+        nnodes = (1 << (depth + 1)) - 1
+        order = np.empty(n, dtype=np.int64)
+        node_start = np.empty(nnodes, dtype=np.int64)
+        node_stop = np.empty(nnodes, dtype=np.int64)
+        node_low = np.empty((nnodes, 3), dtype=np.float64)
+        node_high = np.empty((nnodes, 3), dtype=np.float64)
+        _tree.build_tree(padded, depth, order, node_start, node_stop, node_low, node_high)
+        rank = np.empty(n, dtype=np.int64)
+        rank[order] = np.arange(n, dtype=np.int64)
+        scale = float(np.abs(padded).max()) if n else 1.0
+        if box is not None:
+            scale = max(scale, float(box.max()))
 
         def to3(values: np.ndarray, fill: float) -> np.ndarray:
             out = np.full(3, fill, dtype=np.float64)
@@ -196,14 +210,17 @@ class CellGrid:
 
         return cls(
             ndim=ndim,
-            sorted_positions=_pad3(points[order]),
+            sorted_positions=np.ascontiguousarray(padded[order]),
             order=order,
-            cell_start=cell_start,
-            ncell=ncell3,
-            cell_size=to3(cell_size, 1.0),
-            low=to3(low, 0.0),
+            rank=rank,
+            node_start=node_start,
+            node_stop=node_stop,
+            node_low=node_low,
+            node_high=node_high,
+            depth=depth,
             box=to3(box if box is not None else np.ones(ndim), 1.0),
             periodic=box is not None,
+            slack=1e-12 * max(scale, np.finfo(np.float64).tiny),
         )
 
     @property
@@ -240,9 +257,13 @@ class CellGrid:
             else np.zeros(1)
         )
         result = np.zeros(nquery, dtype=np.float64)
-        _cells.walk_cells(
+        # Queries that are the tree's own particles are walked in tree order, so that
+        # neighbouring queries reuse the nodes and particles just loaded into cache.
+        visit = self.order if nquery == self.size else np.arange(nquery, dtype=np.int64)
+        _tree.walk_tree(
             action,
             kernel_function(kernel, 3),
+            visit,
             points,
             radii,
             reach,
@@ -254,12 +275,15 @@ class CellGrid:
             ),
             sorted_masses,
             self.order,
-            self.cell_start,
-            self.ncell,
-            self.cell_size,
-            self.low,
+            self.rank,
+            self.node_start,
+            self.node_stop,
+            self.node_low,
+            self.node_high,
+            self.depth,
             self.box,
             self.periodic,
+            self.slack,
             exclude,
             offsets if offsets is not None else np.zeros(nquery + 1, dtype=np.int64),
             indices if indices is not None else np.zeros(1, dtype=np.int64),
@@ -292,7 +316,7 @@ class CellGrid:
         (m,) int64
         """
         return self._walk(
-            _cells.ACTION_COUNT, query_positions, radii, exclude, particle_radii=particle_radii
+            _tree.ACTION_COUNT, query_positions, radii, exclude, particle_radii=particle_radii
         ).astype(np.int64)
 
     def lists(
@@ -317,7 +341,7 @@ class CellGrid:
         np.cumsum(counts, out=offsets[1:])
         indices = np.empty(int(offsets[-1]), dtype=np.int64)
         self._walk(
-            _cells.ACTION_FILL,
+            _tree.ACTION_FILL,
             query_positions,
             radii,
             exclude,
@@ -355,7 +379,7 @@ class CellGrid:
             # w is normalised in 3D inside the walk; other dimensions are rescaled here.
             raise ValueError("density estimates are implemented for 3D positions only")
         return self._walk(
-            _cells.ACTION_DENSITY, query_positions, radii, None, kernel=kernel, masses=masses
+            _tree.ACTION_DENSITY, query_positions, radii, None, kernel=kernel, masses=masses
         )
 
 
@@ -467,7 +491,7 @@ def neighbour_lists(
         return np.zeros(1, dtype=np.int64), np.zeros(0, dtype=np.int64)
     if storage not in ("memory", "ooc"):
         raise ValueError(f"storage must be 'memory' or 'ooc', got {storage!r}")
-    grid = CellGrid.build(points, float(np.median(radii)), box_size=box_size)
+    grid = CellGrid.build(points, box_size=box_size)
     exclude = None if include_self else np.arange(n, dtype=np.int64)
     if storage == "ooc":
         return _lists_out_of_core(

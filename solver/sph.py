@@ -14,12 +14,12 @@ import numba
 import numpy as np
 
 from mapper.kernels import get_kernel, kernel_derivative_function, kernel_function
+from solver import _tree
 from solver.neighbours import (
     CellGrid,
     _check_positions,
     _check_radii,
     _per_particle,
-    check_box_size,
 )
 
 __all__ = ["kernel_neighbour_numbers", "smoothing_lengths", "sph_density"]
@@ -74,7 +74,7 @@ def sph_density(
     radii = _check_radii(smoothing_lengths, n, "smoothing_lengths")
     if n == 0:
         return np.zeros(0)
-    grid = CellGrid.build(points, float(np.median(radii)), box_size=box_size)
+    grid = CellGrid.build(points, box_size=box_size)
     return grid.density(points, radii, mass, kernel)
 
 
@@ -218,19 +218,30 @@ def smoothing_lengths(
         raise ValueError(f"tolerance must lie in (0, 1), got {tolerance!r}")
     if n == 0:
         return np.zeros(0), np.zeros(0)
-    extent = np.ptp(points, axis=0)
-    volume = float(np.prod(np.where(extent > 0, extent, 1.0)))
-    box = check_box_size(box_size, 3)
-    if box is not None:
-        volume = float(np.prod(box))
+    grid = CellGrid.build(points, box_size=box_size)
     if initial is None:
-        guess = (n_neighbours * volume / (_VOLUME * n)) ** (1.0 / 3.0)
-        radius = np.full(n, guess)
+        # The smallest tree node holding a few times the target number of particles
+        # gives a local density, hence a radius that mostly needs no correction.
+        radius = np.empty(n)
+        _tree.radius_guess(
+            grid.order,
+            grid.node_start,
+            grid.node_stop,
+            grid.node_low,
+            grid.node_high,
+            grid.depth,
+            3,
+            2.0 * float(n_neighbours),
+            radius,
+        )
+        extent = np.ptp(points, axis=0)
+        volume = float(np.prod(np.where(extent > 0, extent, 1.0)))
+        if grid.periodic:
+            volume = float(np.prod(grid.box))
+        fallback = (n_neighbours * volume / (_VOLUME * n)) ** (1.0 / 3.0)
+        radius = np.where(np.isfinite(radius) & (radius > 0.0), radius, fallback)
     else:
         radius = _check_radii(initial, n, "initial").copy()
-    grid = CellGrid.build(points, float(np.median(radius)), box_size=box_size)
-    if grid.periodic:
-        radius = np.minimum(radius, 0.49 * float(grid.box[:3].min()))
     # A count-only pass is cheap: move the search radius until it holds between 1.2 and
     # 6 times the target (plain) neighbour number, bisecting geometrically once a radius
     # with too few and one with too many are known (clumpy data would oscillate).
@@ -238,7 +249,8 @@ def smoothing_lengths(
     radius = np.minimum(radius, cap)
     below = np.zeros(n)
     above = np.full(n, np.inf)
-    active = np.arange(n)
+    # Rows are walked in tree order, so that consecutive queries share cached nodes.
+    active = grid.order.copy()
     for _ in range(100):
         counts = grid.count(points[active], radius[active])
         too_few = counts < 1.2 * n_neighbours
@@ -261,7 +273,7 @@ def smoothing_lengths(
         radius[active] = np.minimum(np.where(bracketed & outside, midpoint, proposal), cap)
     hsml = np.empty(n)
     sorted_points = np.ascontiguousarray(grid.sorted_positions[np.argsort(grid.order)])
-    pending = np.arange(n)
+    pending = grid.order.copy()
     while pending.size:
         # A radius that the root turns out to exceed is doubled and the row solved again.
         retry = []
