@@ -80,8 +80,9 @@ class Gridder:
         Cells per slab along axis 0; chosen from the budget when omitted.
     pass_bytes : int, optional
         Bucket volume that triggers a pass over the slabs (default: the budget).
-    bucket_block : int
-        Particles per sealed bucket block (the unit swapped out when buckets spill).
+    bucket_block : int, optional
+        Particles per sealed bucket block (the unit swapped out when buckets spill);
+        by default 32768, or fewer so that a block takes at most 1/16 of the budget.
     keep_s_values : bool
         Keep every particle's S value (8 bytes each, in ooc blocks) for
         :meth:`s_values`.
@@ -104,7 +105,7 @@ class Gridder:
         manager: Any = None,
         slab_rows: int | None = None,
         pass_bytes: int | None = None,
-        bucket_block: int = _BUCKET_PARTICLES,
+        bucket_block: int | None = None,
         keep_s_values: bool = False,
     ) -> None:
         if method not in _METHODS:
@@ -130,11 +131,14 @@ class Gridder:
                 )
         self.layout = SlabLayout(self.shape[0], min(int(slab_rows), self.shape[0]))
         self.pass_bytes = int(pass_bytes) if pass_bytes is not None else limit
+        self._n_columns = 6 if method == "snsb" else 5
+        if bucket_block is None:
+            # Small budgets get small bucket blocks: one must never need the whole budget.
+            bucket_block = max(1, min(_BUCKET_PARTICLES, limit // (16 * 8 * self._n_columns)))
         if bucket_block < 1:
             raise ValueError(f"bucket_block must be >= 1, got {bucket_block}")
         self._bucket_block = int(bucket_block)
         self._keep_s = bool(keep_s_values)
-        self._n_columns = 6 if method == "snsb" else 5
         self._grid = ooc.ManagedArray(
             self.shape, np.float64, block_rows=self.layout.rows, manager=self._manager
         )

@@ -28,7 +28,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         "the one attached to the snapshot), or, without one, of the N-th largest "
         "friends-of-friends group of the dark matter. --field density gives the mass "
         "density of --species in spherical shells; any other field its mass- or "
-        "volume-weighted mean per shell. Bins are log-spaced from 1 %% to 100 %% of the "
+        "volume-weighted mean per shell. Bins are log-spaced from 1 % to 100 % of the "
         "halo radius.",
     )
     parser.add_argument("snapshot", help="snapshot file")
