@@ -20,6 +20,8 @@ import numpy as np
 ACTION_COUNT = 0
 ACTION_FILL = 1
 ACTION_DENSITY = 2
+# As ACTION_FILL, leaving each row in walk order (for callers that only sum over it).
+ACTION_FILL_UNSORTED = 3
 
 # Depth-first walks keep at most one pending sibling per level on their stack.
 _STACK = 128
@@ -179,7 +181,8 @@ def walk_tree(
     ----------
     action : int
         ``ACTION_COUNT`` writes the number found to ``result[q]``; ``ACTION_FILL`` writes
-        the particle indices to ``indices[offsets[q]:offsets[q + 1]]``, sorted;
+        the particle indices to ``indices[offsets[q]:offsets[q + 1]]``, sorted
+        (``ACTION_FILL_UNSORTED``: in walk order);
         ``ACTION_DENSITY`` writes ``sum_j m_j w(r / R) / R**3`` to ``result[q]``.
     w : numba function
         Normalised kernel shape ``w(q)`` (only used by ``ACTION_DENSITY``).
@@ -227,6 +230,7 @@ def walk_tree(
     """
     nquery = query_positions.shape[0]
     first_leaf = (1 << depth) - 1
+    fill = action in (ACTION_FILL, ACTION_FILL_UNSORTED)
     half_box = 0.5 * box - slack
     inverse_box = 1.0 / box
     nblocks = (nquery + _BLOCK - 1) // _BLOCK
@@ -292,7 +296,7 @@ def walk_tree(
             skip = include_self_index[q]
             found = 0
             total = 0.0
-            cursor = offsets[q] if action == ACTION_FILL else 0
+            cursor = offsets[q] if fill else 0
             # Too many leaves for the block's list (very large radii): walk the tree.
             top = 0
             if overflow:
@@ -327,7 +331,7 @@ def walk_tree(
                     # The left-out particle is taken off once the walk is done.
                     found += stop - start
                     continue
-                if action == ACTION_FILL and fx * fx + fy * fy + fz * fz < inner2:
+                if fill and fx * fx + fy * fy + fz * fz < inner2:
                     for slot in range(start, stop):
                         particle = order[slot]
                         if particle != skip:
@@ -345,7 +349,7 @@ def walk_tree(
                 each = periodic and not (
                     fx < half_box[0] and fy < half_box[1] and fz < half_box[2]
                 )
-                if not each and reach <= 0.0 and action != ACTION_FILL:
+                if not each and reach <= 0.0 and not fill:
                     # Lean loops (no lists, no symmetric test) that LLVM can vectorise.
                     if action == ACTION_COUNT:
                         for slot in range(start, stop):
@@ -388,7 +392,7 @@ def walk_tree(
                     particle = order[slot]
                     if particle == skip:
                         continue
-                    if action == ACTION_FILL:
+                    if fill:
                         indices[cursor] = particle
                         cursor += 1
                     else:
@@ -406,7 +410,7 @@ def walk_tree(
                 result[q] = found
             elif action == ACTION_DENSITY:
                 result[q] = total / (radius2 * radius)
-            else:
+            elif action == ACTION_FILL:
                 # Sorted rows make the lists reproducible and the symmetric merge simple.
                 indices[offsets[q] : offsets[q + 1]].sort()
 

@@ -240,6 +240,7 @@ class CellGrid:
         offsets: np.ndarray | None = None,
         indices: np.ndarray | None = None,
         particle_radii: np.ndarray | None = None,
+        query_order: np.ndarray | None = None,
     ) -> np.ndarray:
         nquery = query_positions.shape[0]
         reach = 0.0
@@ -259,7 +260,14 @@ class CellGrid:
         result = np.zeros(nquery, dtype=np.float64)
         # Queries that are the tree's own particles are walked in tree order, so that
         # neighbouring queries reuse the nodes and particles just loaded into cache.
-        visit = self.order if nquery == self.size else np.arange(nquery, dtype=np.int64)
+        if query_order is not None:
+            visit = np.ascontiguousarray(query_order, dtype=np.int64)
+            if visit.shape != (nquery,):
+                raise ValueError(f"query_order must have shape ({nquery},), got {visit.shape}")
+        elif nquery == self.size:
+            visit = self.order
+        else:
+            visit = np.arange(nquery, dtype=np.int64)
         _tree.walk_tree(
             action,
             kernel_function(kernel, 3),
@@ -297,6 +305,8 @@ class CellGrid:
         radii: np.ndarray,
         exclude: np.ndarray | None = None,
         particle_radii: np.ndarray | None = None,
+        *,
+        query_order: np.ndarray | None = None,
     ) -> np.ndarray:
         """Number of particles strictly within ``radii`` of each query point.
 
@@ -310,13 +320,23 @@ class CellGrid:
         particle_radii : (n,) float64, optional
             Support radii of the grid's particles (original order): when given, particle
             ``j`` counts within ``max(radii[q], particle_radii[j])`` (symmetric criterion).
+        query_order : (m,) int64, optional
+            Order in which the queries are walked (a permutation of ``range(m)``; results
+            do not depend on it, speed does: nearby queries should come together).
+            Default: tree order when there are as many queries as particles (the
+            particles themselves, in their original order), else the given order.
 
         Returns
         -------
         (m,) int64
         """
         return self._walk(
-            _tree.ACTION_COUNT, query_positions, radii, exclude, particle_radii=particle_radii
+            _tree.ACTION_COUNT,
+            query_positions,
+            radii,
+            exclude,
+            particle_radii=particle_radii,
+            query_order=query_order,
         ).astype(np.int64)
 
     def lists(
@@ -325,29 +345,39 @@ class CellGrid:
         radii: np.ndarray,
         exclude: np.ndarray | None = None,
         particle_radii: np.ndarray | None = None,
+        *,
+        query_order: np.ndarray | None = None,
+        sort_rows: bool = True,
     ) -> tuple[np.ndarray, np.ndarray]:
         """CSR lists of the particles strictly within ``radii`` of each query point.
 
-        Parameters are those of :meth:`count`.
+        Parameters are those of :meth:`count`, and
+
+        sort_rows : bool
+            Sort each row ascending (default); ``False`` leaves the rows in walk order,
+            which is faster where only sums over the rows are needed.
 
         Returns
         -------
         offsets : (m + 1,) int64
         indices : (offsets[-1],) int64
-            Particle indices, sorted within each row.
+            Particle indices, sorted within each row unless ``sort_rows`` is false.
         """
-        counts = self.count(query_positions, radii, exclude, particle_radii)
+        counts = self.count(
+            query_positions, radii, exclude, particle_radii, query_order=query_order
+        )
         offsets = np.zeros(counts.size + 1, dtype=np.int64)
         np.cumsum(counts, out=offsets[1:])
         indices = np.empty(int(offsets[-1]), dtype=np.int64)
         self._walk(
-            _tree.ACTION_FILL,
+            _tree.ACTION_FILL if sort_rows else _tree.ACTION_FILL_UNSORTED,
             query_positions,
             radii,
             exclude,
             offsets=offsets,
             indices=indices,
             particle_radii=particle_radii,
+            query_order=query_order,
         )
         return offsets, indices
 
@@ -357,6 +387,8 @@ class CellGrid:
         radii: np.ndarray,
         masses: np.ndarray,
         kernel: str = "cubic_spline",
+        *,
+        query_order: np.ndarray | None = None,
     ) -> np.ndarray:
         """Kernel-weighted mass density at each query point, support ``radii``.
 
@@ -369,6 +401,8 @@ class CellGrid:
             Particle masses in the grid's original order.
         kernel : str
             Kernel name (see :mod:`mapper.kernels`).
+        query_order : (m,) int64, optional
+            Walking order of the queries, as in :meth:`count`.
 
         Returns
         -------
@@ -379,7 +413,13 @@ class CellGrid:
             # w is normalised in 3D inside the walk; other dimensions are rescaled here.
             raise ValueError("density estimates are implemented for 3D positions only")
         return self._walk(
-            _tree.ACTION_DENSITY, query_positions, radii, None, kernel=kernel, masses=masses
+            _tree.ACTION_DENSITY,
+            query_positions,
+            radii,
+            None,
+            kernel=kernel,
+            masses=masses,
+            query_order=query_order,
         )
 
 

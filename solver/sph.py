@@ -234,6 +234,8 @@ def smoothing_lengths(
             2.0 * float(n_neighbours),
             radius,
         )
+        # That radius would hold twice the target; the count pass aims in between.
+        radius *= 0.5 ** (1.0 / 3.0)
         extent = np.ptp(points, axis=0)
         volume = float(np.prod(np.where(extent > 0, extent, 1.0)))
         if grid.periodic:
@@ -252,7 +254,9 @@ def smoothing_lengths(
     # Rows are walked in tree order, so that consecutive queries share cached nodes.
     active = grid.order.copy()
     for _ in range(100):
-        counts = grid.count(points[active], radius[active])
+        counts = grid.count(
+            points[active], radius[active], query_order=np.arange(active.size)
+        )
         too_few = counts < 1.2 * n_neighbours
         too_many = counts > 6.0 * n_neighbours
         if too_few.any() and np.all(radius[active[too_few]] >= cap):
@@ -275,12 +279,14 @@ def smoothing_lengths(
     sorted_points = np.ascontiguousarray(grid.sorted_positions[np.argsort(grid.order)])
     pending = grid.order.copy()
     while pending.size:
-        # A radius that the root turns out to exceed is doubled and the row solved again.
+        # A radius that the root turns out to exceed is widened and the row solved again.
         retry = []
         for start in range(0, pending.size, _CHUNK):
             rows = pending[start : start + _CHUNK]
             query = sorted_points[rows]
-            offsets, indices = grid.lists(query, radius[rows])
+            offsets, indices = grid.lists(
+                query, radius[rows], query_order=np.arange(rows.size), sort_rows=False
+            )
             distances = np.empty(indices.size)
             _row_distances(
                 offsets, indices, query, sorted_points, grid.box, grid.periodic, distances
@@ -305,6 +311,8 @@ def smoothing_lengths(
         pending = np.concatenate(retry) if retry else np.zeros(0, dtype=np.int64)
         if np.any(radius[pending] >= cap):
             raise ValueError("the requested neighbour number needs a support beyond half the box")
-        radius[pending] = np.minimum(2.0 * radius[pending], cap)
+        # 1.3 times the radius about doubles the neighbours: roots just beyond the first
+        # radius (the common case) need no search of eight times as many.
+        radius[pending] = np.minimum(1.3 * radius[pending], cap)
     densities = grid.density(sorted_points, hsml, mass, kernel)
     return hsml, densities
