@@ -1,6 +1,6 @@
 """A compact matrix-free implicit solver for SPH (anisotropic) thermal conduction.
 
-Modules: :mod:`solver.neighbours` (cell-list neighbour search, CSR lists),
+Modules: :mod:`solver.neighbours` (k-d tree neighbour search, CSR lists),
 :mod:`solver.sph` (gather densities and Gadget smoothing lengths),
 :mod:`solver.conduction` (the implicit conduction step of seed ch. VIII as a
 matrix-free linear operator), :mod:`solver.krylov` (CG and BiCGStab) and

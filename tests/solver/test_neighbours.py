@@ -1,4 +1,4 @@
-"""Cell-list neighbour search against brute force, in open and periodic boxes."""
+"""Neighbour search against brute force, in open and periodic boxes."""
 
 from __future__ import annotations
 
