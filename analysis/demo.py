@@ -25,8 +25,9 @@ def make_demo_snapshot(path: str | Path, n_gas: int = 60_000, n_dm: int = 60_000
                        seed: int = 42) -> Path:
     """Write the demo's synthetic Gadget-4 snapshot.
 
-    Smoothing lengths are the distance to the 64th neighbour (periodic), and densities
-    the SPH gather estimate with the cubic spline of that support radius.
+    Smoothing lengths and densities are solved together as Gadget does: the support
+    radius H of each gas particle holds a kernel-weighted 64 neighbours,
+    ``(4 pi / 3) H^3 rho / m = 64``, with the periodic cubic-spline gather density.
 
     Parameters
     ----------
@@ -42,19 +43,14 @@ def make_demo_snapshot(path: str | Path, n_gas: int = 60_000, n_dm: int = 60_000
     Path
         The file written.
     """
-    from scipy.spatial import cKDTree
-
     from analysis.synthetic import clumpy_particles, write_gadget4_snapshot
-    from solver import sph_density
+    from solver import smoothing_lengths
 
     particles = clumpy_particles(n_gas, n_dm, seed=seed)
-    tree = cKDTree(particles.gas_positions, boxsize=particles.box_size)
-    distance, _ = tree.query(particles.gas_positions, [64], workers=-1)
-    smoothing_length = distance[:, 0]
     masses = np.full(n_gas, particles.gas_mass)
-    density = sph_density(particles.gas_positions, masses, smoothing_length,
-                          box_size=particles.box_size)
-    return write_gadget4_snapshot(path, particles, smoothing_length, density)
+    support, density = smoothing_lengths(particles.gas_positions, masses, 64,
+                                         box_size=particles.box_size)
+    return write_gadget4_snapshot(path, particles, support, density)
 
 
 def _size(count: float) -> str:
