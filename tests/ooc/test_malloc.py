@@ -44,7 +44,10 @@ _PROBE = textwrap.dedent(
 
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc/self/status")
 def test_freed_large_buffers_leave_the_process() -> None:
-    env = {**os.environ, "SPHOOC_MALLOC_TUNING": "1"}
+    # glibc's own MALLOC_* variables (dask.distributed sets MALLOC_TRIM_THRESHOLD_ in the
+    # environment) switch its dynamic threshold off and would hide the effect.
+    env = {k: v for k, v in os.environ.items() if not k.startswith("MALLOC_")}
+    env["SPHOOC_MALLOC_TUNING"] = "1"
 
     def growth(mode: str) -> int:
         run = subprocess.run([sys.executable, "-c", _PROBE, mode], capture_output=True,
