@@ -43,22 +43,9 @@ def make_demo_snapshot(path: str | Path, n_gas: int = 60_000, n_dm: int = 60_000
     Path
         The file written.
     """
-    from analysis.synthetic import clumpy_particles, write_gadget4_snapshot
-    from solver import smoothing_lengths
+    from analysis.synthetic import clumpy_particles, write_with_sph_estimates
 
-    particles = clumpy_particles(n_gas, n_dm, seed=seed)
-    masses = np.full(n_gas, particles.gas_mass)
-    support, density = smoothing_lengths(particles.gas_positions, masses, 64,
-                                         box_size=particles.box_size)
-    return write_gadget4_snapshot(path, particles, support, density)
-
-
-def _size(count: float) -> str:
-    for unit in ("B", "KiB", "MiB", "GiB"):
-        if abs(count) < 1024 or unit == "GiB":
-            return f"{count:.0f} {unit}" if unit == "B" else f"{count:.1f} {unit}"
-        count /= 1024
-    return f"{count:.1f} GiB"
+    return write_with_sph_estimates(path, clumpy_particles(n_gas, n_dm, seed=seed))
 
 
 def _step(title: str, say: Callable[[str], None]) -> Callable[[], None]:
@@ -114,8 +101,8 @@ def run_demo(out: str | Path = "sphooc-demo", *, memory_limit: str | int = "4MiB
             snap.part(t)[name].dtype.itemsize * int(np.prod(snap.part(t)[name].shape))
             for t in snap.types for name in ("Coordinates", "Velocities", "Masses")
         )
-        say(f"  {snap}\n  memory budget {_size(manager.limit)}, particle data "
-            f"{_size(data_bytes)}")
+        say(f"  {snap}\n  memory budget {ooc.format_size(manager.limit)}, particle data "
+            f"{ooc.format_size(data_bytes)}")
 
         errors: dict[str, float] = {}
         density_maps = []
@@ -174,7 +161,7 @@ def run_demo(out: str | Path = "sphooc-demo", *, memory_limit: str | int = "4MiB
                 "bytes_read", "swap_outs", "swap_ins", "preemptive_hits", "misses"):
         if key in stats:
             value = stats[key]
-            shown = _size(value) if key.endswith(("bytes", "read", "written",
+            shown = ooc.format_size(value) if key.endswith(("bytes", "read", "written",
                                                              "limit")) else value
             say(f"  {key:<22} {shown}")
     say("files written:")

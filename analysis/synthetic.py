@@ -14,7 +14,12 @@ from pathlib import Path
 import h5py
 import numpy as np
 
-__all__ = ["SyntheticSnapshot", "clumpy_particles", "write_gadget4_snapshot"]
+__all__ = [
+    "SyntheticSnapshot",
+    "clumpy_particles",
+    "write_gadget4_snapshot",
+    "write_with_sph_estimates",
+]
 
 # Gadget-4 code units: kpc/h, 1e10 Msun/h, km/s.
 UNIT_LENGTH_CM = 3.085678e21
@@ -245,3 +250,33 @@ def write_gadget4_snapshot(
             )
     partial.replace(path)
     return path
+
+
+def write_with_sph_estimates(path: str | Path, snapshot: SyntheticSnapshot,
+                             n_neighbours: int = 64) -> Path:
+    """Write a Gadget-4 snapshot whose gas smoothing lengths and densities are SPH estimates.
+
+    The support radius H of each gas particle holds ``n_neighbours`` kernel-weighted
+    neighbours, ``(4 pi / 3) H^3 rho / m = n_neighbours``, solved together with the
+    periodic cubic-spline gather density, as Gadget does.
+
+    Parameters
+    ----------
+    path : str or Path
+        HDF5 file to write.
+    snapshot : SyntheticSnapshot
+        Particles in code units.
+    n_neighbours : int
+        Kernel-weighted neighbour number (also written as ``DesNumNgb``).
+
+    Returns
+    -------
+    Path
+        The file written.
+    """
+    from solver import smoothing_lengths
+
+    masses = np.full(len(snapshot.gas_positions), snapshot.gas_mass)
+    support, density = smoothing_lengths(snapshot.gas_positions, masses, n_neighbours,
+                                         box_size=snapshot.box_size)
+    return write_gadget4_snapshot(path, snapshot, support, density, n_neighbours=n_neighbours)

@@ -20,7 +20,7 @@ Examples
 
 from ._errors import OOCError, OutOfMemoryBudget, SwapFullError
 from .array import ManagedArray
-from .config import configure, get_manager, parse_size
+from .config import configure, format_size, get_manager, parse_size
 from .managed import AdhereTo, ManagedPtr, MemoryManager, adhere_to, ingredients
 from .prefetch import CyclicStrategy, IOPool, PreemptiveBudget
 from .swap import FileSwap
@@ -39,6 +39,7 @@ __all__ = [
     "SwapFullError",
     "adhere_to",
     "configure",
+    "format_size",
     "get_manager",
     "ingredients",
     "parse_size",

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from .config import format_size
+
 __all__ = ["OOCError", "OutOfMemoryBudget", "SwapFullError"]
 
 
@@ -69,7 +71,5 @@ class SwapFullError(OOCError, OSError):
 
 def _fmt(n: int) -> str:
     """Format a byte count for messages ("3.0 MiB (3145728 B)")."""
-    for unit, size in (("GiB", 1 << 30), ("MiB", 1 << 20), ("KiB", 1 << 10)):
-        if abs(n) >= size:
-            return f"{n / size:.1f} {unit} ({n} B)"
-    return f"{n} B"
+    text = format_size(n)
+    return text if text.endswith(" B") else f"{text} ({n} B)"

@@ -13,7 +13,7 @@ import re
 import threading
 from typing import Any
 
-__all__ = ["configure", "default_limit", "get_manager", "parse_size"]
+__all__ = ["configure", "default_limit", "format_size", "get_manager", "parse_size"]
 
 _UNITS = {
     "": 1, "b": 1,
@@ -59,6 +59,25 @@ def parse_size(size: int | str, name: str = "size") -> int:
             f"'512MiB', '2GB', '64k'"
         )
     return int(float(match.group(1)) * _UNITS[unit])
+
+
+def format_size(count: int | float) -> str:
+    """Format a byte count for people: ``"3.0 MiB"``, ``"512 B"``.
+
+    Parameters
+    ----------
+    count : int or float
+        Bytes.
+
+    Returns
+    -------
+    str
+        The count in the largest binary unit (KiB, MiB, GiB, TiB) it reaches.
+    """
+    for unit, size in (("TiB", 1 << 40), ("GiB", 1 << 30), ("MiB", 1 << 20), ("KiB", 1 << 10)):
+        if abs(count) >= size:
+            return f"{count / size:.1f} {unit}"
+    return f"{count:.0f} B"
 
 
 def _physical_memory() -> int:

@@ -9,7 +9,6 @@ import numpy as np
 
 __all__ = ["add_mapping_options", "parse_box", "species_of"]
 
-_SPECIES = {"gas": 0, "dm": 1, "stars": 4, "bh": 5}
 
 
 def add_mapping_options(parser: argparse.ArgumentParser, default_resolution: int) -> None:
@@ -53,11 +52,13 @@ def parse_box(values: list[float] | None) -> np.ndarray | None:
 
 def species_of(snapshot: Any, name: str) -> Any:
     """The species view named by ``--species``."""
-    if name in _SPECIES:
-        return snapshot.part(_SPECIES[name])
+    from analysis.snapshot import SPECIES
+
+    if name in SPECIES:
+        return snapshot.part(SPECIES[name])
     try:
         return snapshot.part(int(name))
     except ValueError:
         raise ValueError(
-            f"--species: expected one of {', '.join(_SPECIES)} or a type number, got {name!r}"
+            f"--species: expected one of {', '.join(SPECIES)} or a type number, got {name!r}"
         ) from None

@@ -16,23 +16,12 @@ import mapper
 import ooc
 from analysis.cli import main
 from analysis.maps import grid, project
-from analysis.synthetic import clumpy_particles, write_gadget4_snapshot
-from solver import sph_density
+from analysis.synthetic import clumpy_particles, write_with_sph_estimates
 
 
 def _write(path: Path, **overrides: object) -> Path:
     particles = clumpy_particles(4000, 3000, n_halos=4, seed=7)
-    particles = dataclasses.replace(particles, **overrides)
-    n_gas = len(particles.gas_positions)
-    from scipy.spatial import cKDTree
-
-    distance, _ = cKDTree(particles.gas_positions, boxsize=particles.box_size).query(
-        particles.gas_positions, [32]
-    )
-    masses = np.full(n_gas, particles.gas_mass)
-    density = sph_density(particles.gas_positions, masses, distance[:, 0],
-                          box_size=particles.box_size)
-    return write_gadget4_snapshot(path, particles, distance[:, 0], density)
+    return write_with_sph_estimates(path, dataclasses.replace(particles, **overrides), 32)
 
 
 @pytest.fixture(scope="module")

@@ -81,3 +81,13 @@ def test_every_manager_uses_swap_dir_from_environment(monkeypatch, tmp_path):
     assert not list(tmp_path.iterdir())
     with pytest.raises(FileNotFoundError, match="swap_dir"):
         ooc.MemoryManager(4096, swap_dir=str(tmp_path / "missing"))
+
+
+@pytest.mark.parametrize(
+    ("count", "text"),
+    [(0, "0 B"), (1023, "1023 B"), (1024, "1.0 KiB"), (3 << 20, "3.0 MiB"),
+     (5 << 30, "5.0 GiB"), (2 << 40, "2.0 TiB")],
+)
+def test_format_size_round_trips_through_parse_size(count, text):
+    assert ooc.format_size(count) == text
+    assert ooc.parse_size(text.replace(" ", "")) == count
