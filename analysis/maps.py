@@ -122,16 +122,28 @@ def _unit_of(species: Any, name: str) -> u.Quantity:
 
 
 def _chunks(
-    species: Any, value_field: str | None, weighted: bool
+    species: Any, value_field: str | None, inside: list[float] | None = None,
+    region: np.ndarray | None = None, periodic: bool = False,
 ) -> Iterator[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    """Stream ``(positions, H, amounts)``: masses, or masses times ``value_field``.
+
+    With ``inside`` given, also add up (in ``inside[0]``) the mass of the particles whose
+    centres lie in ``region`` (all of them when ``periodic``), in the same pass.
+    """
     names = ["Coordinates", "SmoothingLength", "Masses"]
     if value_field is not None:
         names.append(value_field)
     for chunk in species.iter_chunks(names):
-        amounts = np.asarray(chunk["Masses"], dtype=np.float64)
-        if value_field is not None and weighted:
-            amounts = amounts * np.asarray(chunk[value_field], dtype=np.float64)
-        yield chunk["Coordinates"], chunk["SmoothingLength"], amounts
+        masses = np.asarray(chunk["Masses"], dtype=np.float64)
+        positions = chunk["Coordinates"]
+        if inside is not None:
+            keep = np.ones(len(positions), dtype=bool)
+            # A periodic map covers the whole box: every particle belongs on it.
+            for i in () if periodic else range(3):
+                keep &= (positions[:, i] >= region[i, 0]) & (positions[:, i] < region[i, 1])
+            inside[0] += float(np.sum(masses[keep]))
+        amounts = masses if value_field is None else masses * chunk[value_field]
+        yield positions, chunk["SmoothingLength"], amounts
 
 
 def _mapped(
@@ -169,19 +181,20 @@ def _mapped(
     mass = _unit_of(species, "Masses")
     per_cell = length ** ndim
     is_density = field_name == "Density"
-    total = run(_chunks(species, None, False))
+    mass_in_region = [0.0]
+    total = run(_chunks(species, None, mass_in_region, region, periodic))
     if is_density:
         code_unit = (mass / per_cell).decompose()
         values = total
     else:
         if field_name not in species:
             species[field_name]  # raises the KeyError naming the file and field
-        weighted = run(_chunks(species, field_name, True))
+        weighted = run(_chunks(species, field_name))
         code_unit = _unit_of(species, field_name)
         values = _ratio(weighted, total)
     mass_error = float("nan")
     if is_density and isinstance(values, np.ndarray):
-        inside = _mass_inside(species, region, periodic)
+        inside = mass_in_region[0]
         widths = region[:, 1] - region[:, 0]
         mapped_axes = [i for i in range(3) if i != axis]
         cell = float(np.prod(widths[mapped_axes]) / np.prod(shape))
@@ -222,19 +235,6 @@ def _display_unit(field_name: str, code_unit: u.Quantity, ndim: int) -> u.UnitBa
         return u.Msun / u.kpc**ndim
     physical = code_unit.unit
     return u.K if physical.is_equivalent(u.K) else physical
-
-
-def _mass_inside(species: Any, region: np.ndarray, periodic: bool) -> float:
-    # A periodic map covers the whole box: every particle belongs on it.
-    axes = [] if periodic else [0, 1, 2]
-    total = 0.0
-    for chunk in species.iter_chunks(["Coordinates", "Masses"]):
-        positions = chunk["Coordinates"]
-        keep = np.ones(len(positions), dtype=bool)
-        for i in axes:
-            keep &= (positions[:, i] >= region[i, 0]) & (positions[:, i] < region[i, 1])
-        total += float(np.sum(chunk["Masses"][keep], dtype=np.float64))
-    return total
 
 
 def project(
