@@ -12,6 +12,12 @@ grid) to the bucket of each slab its support overlaps; buckets are ``ooc`` block
 too, so they spill to swap when memory runs short. A *pass* then pins each slab once
 and deposits its whole bucket: a slab is swapped in once per pass, not once per chunk.
 A pass runs when the buckets exceed ``pass_bytes`` and at :meth:`Gridder.result`.
+
+A gridder may own only rows ``[start, stop)`` of the full grid along axis 0
+(``rows=``): its slabs then cover those rows, it keeps only the particles whose support
+overlaps them (and computes S values for those alone), and the sub-grids of a
+partition of the rows are exactly the rows of the full grid. This is the domain
+decomposition of :func:`mapper.distributed.grid_to_zarr`: one gridder per part.
 """
 
 from __future__ import annotations
@@ -27,9 +33,9 @@ import ooc
 from mapper import snsb
 from mapper._checks import Geometry, check_kernel, make_geometry
 from mapper._chunks import iter_chunks, n_chunks_hint, validate_chunk
-from mapper._slabs import SlabLayout, slab_members, support_reach
+from mapper._slabs import SlabLayout, members_of_ranges, slab_ranges, support_reach
 
-__all__ = ["Gridder", "grid_chunks", "project_chunks"]
+__all__ = ["Gridder", "default_slab_rows", "fits_in_core", "grid_chunks", "project_chunks"]
 
 # The grid is kept as one block when it takes at most this fraction of the budget.
 _IN_CORE_FRACTION = 0.5
@@ -43,6 +49,41 @@ _DEPOSIT_BATCH = 1 << 18
 # Inputs of at least this many chunks (or of unknown length) show a progress bar.
 _PROGRESS_MIN_CHUNKS = 16
 _METHODS = ("snsb", "sph", "broadened", "ngp", "cic", "tsc")
+
+
+def default_slab_rows(shape: tuple[int, ...], limit: int) -> int:
+    """Rows per slab that a :class:`Gridder` picks for a grid too large for ``limit``.
+
+    Parameters
+    ----------
+    shape : tuple of int
+        Grid shape (3D, or 2D for a projection).
+    limit : int
+        Memory budget of the gridder's manager, bytes.
+
+    Returns
+    -------
+    int
+        Rows along axis 0 per slab: a slab takes at most 1/16 of the budget.
+
+    Raises
+    ------
+    ValueError
+        When one row of the grid does not fit that share of the budget.
+    """
+    row_bytes = 8 * math.prod(shape[1:])
+    rows = int(_SLAB_FRACTION * limit // row_bytes)
+    if rows < 1:
+        raise ValueError(
+            f"shape: one row of the grid ({row_bytes} bytes) does not fit "
+            f"{_SLAB_FRACTION:g} of the memory budget ({limit} bytes)"
+        )
+    return rows
+
+
+def fits_in_core(shape: tuple[int, ...], limit: int) -> bool:
+    """Whether a :class:`Gridder` keeps a grid of ``shape`` as one block under ``limit``."""
+    return 8 * math.prod(shape) <= _IN_CORE_FRACTION * limit
 
 
 class _Bucket:
@@ -76,8 +117,14 @@ class Gridder:
         instead of a 3D grid.
     manager : ooc.MemoryManager, optional
         Memory manager holding slabs and buckets; the process default when omitted.
+    rows : (int, int), optional
+        Rows ``[start, stop)`` of the full grid along axis 0 that this gridder holds
+        (default all). S values and geometry stay those of the full grid, so the
+        sub-grids of a partition of the rows are the rows of the full grid; a chunk's
+        particles whose support misses the rows are dropped before any work.
     slab_rows : int, optional
-        Cells per slab along axis 0; chosen from the budget when omitted.
+        Cells per slab along axis 0 (slabs start at ``rows[0]``); chosen from the
+        budget when omitted.
     pass_bytes : int, optional
         Bucket volume that triggers a pass over the slabs (default: the budget).
     bucket_block : int, optional
@@ -85,7 +132,7 @@ class Gridder:
         by default 32768, or fewer so that a block takes at most 1/16 of the budget.
     keep_s_values : bool
         Keep every particle's S value (8 bytes each, in ooc blocks) for
-        :meth:`s_values`.
+        :meth:`s_values` (whole-axis gridders only).
 
     Notes
     -----
@@ -103,6 +150,7 @@ class Gridder:
         periodic: bool = False,
         projection_axis: int | None = None,
         manager: Any = None,
+        rows: tuple[int, int] | None = None,
         slab_rows: int | None = None,
         pass_bytes: int | None = None,
         bucket_block: int | None = None,
@@ -117,19 +165,22 @@ class Gridder:
         self.box = np.asarray(box, dtype=np.float64)
         self.geometry: Geometry = make_geometry(box, shape, periodic=periodic, axis=projection_axis)
         self.shape: tuple[int, ...] = self.geometry.shape
+        self.rows: tuple[int, int] = _check_rows(rows, self.shape[0])
+        self.whole = self.rows == (0, self.shape[0])
+        #: Shape of the rows held: ``(stop - start, *shape[1:])``.
+        self.held_shape: tuple[int, ...] = (self.rows[1] - self.rows[0], *self.shape[1:])
+        if keep_s_values and not self.whole:
+            raise ValueError("keep_s_values: only a gridder of the whole axis keeps S values")
         self._manager = manager if manager is not None else ooc.get_manager()
         limit = int(self._manager.limit)
-        row_bytes = 8 * math.prod(self.shape[1:])
-        grid_bytes = row_bytes * self.shape[0]
-        self.in_core = slab_rows is None and grid_bytes <= _IN_CORE_FRACTION * limit
+        self.in_core = slab_rows is None and fits_in_core(self.held_shape, limit)
         if slab_rows is None:
-            slab_rows = self.shape[0] if self.in_core else int(_SLAB_FRACTION * limit // row_bytes)
-            if slab_rows < 1:
-                raise ValueError(
-                    f"shape: one row of the grid ({row_bytes} bytes) does not fit "
-                    f"{_SLAB_FRACTION:g} of the memory budget ({limit} bytes)"
-                )
-        self.layout = SlabLayout(self.shape[0], min(int(slab_rows), self.shape[0]))
+            slab_rows = (
+                self.held_shape[0] if self.in_core else default_slab_rows(self.shape, limit)
+            )
+        if slab_rows < 1:
+            raise ValueError(f"slab_rows must be >= 1, got {slab_rows}")
+        self.layout = SlabLayout(self.held_shape[0], min(int(slab_rows), self.held_shape[0]))
         self.pass_bytes = int(pass_bytes) if pass_bytes is not None else limit
         self._n_columns = 6 if method == "snsb" else 5
         if bucket_block is None:
@@ -140,7 +191,7 @@ class Gridder:
         self._bucket_block = int(bucket_block)
         self._keep_s = bool(keep_s_values)
         self._grid = ooc.ManagedArray(
-            self.shape, np.float64, block_rows=self.layout.rows, manager=self._manager
+            self.held_shape, np.float64, block_rows=self.layout.rows, manager=self._manager
         )
         self._slabs = [self._grid.block(s) for s in range(self.layout.n_slabs)]
         self._buckets = [_Bucket() for _ in self._slabs]
@@ -150,6 +201,7 @@ class Gridder:
         self._counters = {
             "n_chunks": 0,
             "n_particles": 0,
+            "n_touching": 0,
             "amount_added": 0.0,
             "amount_s_zero": 0.0,
             "passes": 0,
@@ -190,7 +242,19 @@ class Gridder:
         if n == 0:
             return
         self._counters["n_particles"] += n
-        self._counters["amount_added"] += float(amount.sum())
+        first, last, centred = self._ranges(pos, hsml)
+        self._counters["amount_added"] += float(amount[centred].sum())
+        if not self.whole:
+            # Only the particles that touch the held rows: S values cost as much as
+            # the deposit, and the other parts of the grid compute theirs.
+            touching = np.flatnonzero(last >= first)
+            if touching.size < n:
+                pos, hsml, amount = pos[touching], hsml[touching], amount[touching]
+                first, last, centred = first[touching], last[touching], centred[touching]
+                n = touching.size
+        self._counters["n_touching"] += n
+        if n == 0:
+            return
         s_values = None
         if self.method == "snsb":
             s_values = snsb.compute_s_values(
@@ -202,14 +266,15 @@ class Gridder:
                 periodic=self.periodic,
                 axis=self.projection_axis,
             )
-            self._counters["amount_s_zero"] += float(amount[s_values < snsb.S_MIN].sum())
+            s_zero = (s_values < snsb.S_MIN) & centred
+            self._counters["amount_s_zero"] += float(amount[s_zero].sum())
             if self._keep_s:
                 self._keep_s_values(s_values)
         if self.layout.n_slabs == 1:
             # The grid is one block: deposit straight away (a resident pin is cheap).
             self._deposit_into(0, [(pos, hsml, amount, s_values)])
             return
-        self._bucket(pos, hsml, amount, s_values)
+        self._bucket(pos, hsml, amount, s_values, first, last)
         if self._bucket_bytes >= self.pass_bytes:
             self._pass()
 
@@ -219,19 +284,38 @@ class Gridder:
             view[:] = s_values
         self._s_blocks.append(block)
 
-    def _bucket(
-        self, pos: np.ndarray, hsml: np.ndarray, amount: np.ndarray, s_values: np.ndarray | None
-    ) -> None:
-        axis0 = self.geometry.axes[0]
+    def _ranges(self, pos: np.ndarray, hsml: np.ndarray) -> tuple:
+        # Slabs each particle touches, and whether its centre lies in the held rows.
+        coord = pos[:, self.geometry.axes[0]]
         reach = support_reach(hsml, self.method, np.asarray(self.geometry.cell))
-        offsets, members = slab_members(
-            pos[:, axis0],
+        first, last = slab_ranges(
+            coord,
             reach,
             origin=self.geometry.lower[0],
             cell=self.geometry.cell[0],
             layout=self.layout,
             periodic=self.periodic,
+            start=self.rows[0],
+            grid_cells=self.shape[0],
         )
+        if self.whole:
+            return first, last, np.ones(coord.shape[0], dtype=bool)
+        n0 = self.shape[0]
+        centre = np.floor((coord - self.geometry.lower[0]) / self.geometry.cell[0])
+        centre = np.mod(centre, n0) if self.periodic else np.clip(centre, 0, n0 - 1)
+        centred = (centre >= self.rows[0]) & (centre < self.rows[1])
+        return first, last, centred
+
+    def _bucket(
+        self,
+        pos: np.ndarray,
+        hsml: np.ndarray,
+        amount: np.ndarray,
+        s_values: np.ndarray | None,
+        first: np.ndarray,
+        last: np.ndarray,
+    ) -> None:
+        offsets, members = members_of_ranges(first, last, self.layout.n_slabs)
         columns = [pos[:, 0], pos[:, 1], pos[:, 2], hsml, amount]
         if s_values is not None:
             columns.append(s_values)
@@ -271,7 +355,8 @@ class Gridder:
         return pos, hsml, amount, s_values
 
     def _deposit_into(self, slab: int, parts: Iterable[tuple]) -> None:
-        rows = self.layout.bounds(slab)
+        i0, i1 = self.layout.bounds(slab)
+        rows = (self.rows[0] + i0, self.rows[0] + i1)
         with ooc.adhere_to(self._slabs[slab]) as out:
             self._counters["slab_pins"] += 1
             for pos, hsml, amount, s_values in parts:
@@ -327,9 +412,10 @@ class Gridder:
         Returns
         -------
         numpy.ndarray or ooc.ManagedArray
-            A numpy array (shape ``self.shape``) when the grid fits the budget, else an
-            ``ooc.ManagedArray`` made of the slabs along axis 0. Values are amount per
-            unit volume (3D) or per unit area (projection).
+            A numpy array (shape ``self.held_shape``: ``self.shape`` unless ``rows`` was
+            given) when the held rows fit the budget, else an ``ooc.ManagedArray`` made
+            of the slabs along axis 0. Values are amount per unit volume (3D) or per
+            unit area (projection); row ``i`` is row ``rows[0] + i`` of the full grid.
         """
         if self._result is None:
             if self._bucket_bytes:
@@ -363,6 +449,11 @@ class Gridder:
         """
         from mapper.zarr_io import default_chunks, write_grid
 
+        if not self.whole:
+            raise ValueError(
+                f"to_zarr: this gridder holds rows {self.rows[0]}:{self.rows[1]} only "
+                "(mapper.distributed.grid_to_zarr writes the parts of a grid)"
+            )
         grid = self.result()
         meta = {
             "box": self.box.tolist(),
@@ -399,14 +490,20 @@ class Gridder:
         Returns
         -------
         dict
-            ``n_chunks``, ``n_particles``, ``amount_added`` (sum of amounts),
-            ``amount_s_zero`` (amount of SNSB particles with S < 1e-4, put in their
-            nearest cell), ``passes``, ``slab_pins``, ``bucketed_particles``
-            (particle-slab memberships), ``peak_bucket_bytes``, ``n_slabs``,
-            ``slab_rows`` and ``in_core``.
+            ``n_chunks``, ``n_particles`` (particles added), ``n_touching`` (those
+            whose support overlaps the held rows: S values were computed and deposits
+            made for these alone), ``amount_added`` (sum of the amounts of the particles
+            whose centre cell lies in the held rows, all of them for a whole-axis
+            gridder; positions outside a non-periodic grid count to the nearest row, so
+            the values of a partition of the rows sum to the stream's total),
+            ``amount_s_zero`` (of those, the amount of SNSB particles with S < 1e-4, put
+            in their nearest cell), ``passes``, ``slab_pins``, ``bucketed_particles``
+            (particle-slab memberships), ``peak_bucket_bytes``, ``rows`` (the held
+            rows ``[start, stop)``), ``n_slabs``, ``slab_rows`` and ``in_core``.
         """
         return {
             **self._counters,
+            "rows": self.rows,
             "n_slabs": self.layout.n_slabs,
             "slab_rows": self.layout.rows,
             "in_core": self.in_core,
@@ -444,6 +541,18 @@ class Gridder:
                 self._result.free()
             self._result = None
         self.close()
+
+
+def _check_rows(rows: Any, n0: int) -> tuple[int, int]:
+    if rows is None:
+        return 0, n0
+    try:
+        start, stop = (int(r) for r in rows)
+    except (TypeError, ValueError):
+        raise ValueError(f"rows must be a (start, stop) pair of ints, got {rows!r}") from None
+    if not 0 <= start < stop <= n0:
+        raise ValueError(f"rows must satisfy 0 <= start < stop <= {n0}, got {rows!r}")
+    return start, stop
 
 
 def _free(block: Any) -> None:
