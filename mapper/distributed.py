@@ -1,12 +1,22 @@
-"""Gridding of dask arrays: one partial grid per particle block, tree-summed.
+"""Gridding of dask particle arrays: partial grids tree-summed, or one gridder per part.
 
-Each block of particles is deposited on its own into a partial grid (or, with
-``slab_rows``, into partial slabs of the grid along axis 0, so that no task holds the
-whole grid); the partials are summed pairwise-in-groups (a tree of fan-in
-``split_every``), so the graph runs on any dask scheduler, ``dask.distributed``
-clusters included. S values of SNSB depend on the particle and the full grid only,
-so the sum of partials equals the in-core :func:`mapper.grid` / :func:`mapper.project`
-result to rounding.
+Two designs, for two sizes of grid:
+
+* :func:`grid` / :func:`project` deposit each particle block on its own into a partial
+  grid (or, with ``slab_rows``, partial slabs along axis 0) and sum the partials in a
+  tree of fan-in ``split_every``; the result is a lazy dask array. Use them when the
+  grid (or one slab of it, times the partials dask keeps alive) fits a worker's
+  memory.
+* :func:`grid_to_zarr` / :func:`project_to_zarr` decompose the grid by rows along
+  axis 0 into ``parts``: one task per part runs an out-of-core :class:`mapper.Gridder`
+  holding only its rows under its own ``ooc`` memory budget, reads every particle
+  block itself, and writes its finished rows straight into a zarr store. No partial
+  grids travel between workers, so a grid many times a worker's memory is made with
+  memory bounded by ``worker_budget`` per worker. Each part reads all particles and
+  computes S values (of the full grid) only for the particles that touch its rows.
+
+S values of SNSB depend on the particle and the full grid only, so both designs give
+the in-core :func:`mapper.grid` / :func:`mapper.project` result to rounding.
 
 This module is named ``distributed`` so that it does not shadow the ``dask``
 package inside ``mapper``.
@@ -14,18 +24,41 @@ package inside ``mapper``.
 
 from __future__ import annotations
 
+import itertools
+import time
+from pathlib import Path
 from typing import Any
 
 import dask
 import dask.array as da
 import numpy as np
 
+import ooc
 from mapper import snsb
-from mapper._checks import make_geometry
+from mapper._checks import check_kernel, make_geometry
 from mapper._chunks import validate_chunk
-from mapper._slabs import SlabLayout, slab_members, support_reach
+from mapper._slabs import SlabLayout, row_work, slab_members, support_reach
+from mapper.gridder import Gridder, default_slab_rows, store_attributes
+from mapper.zarr_io import (
+    abandon_store,
+    create_partial_store,
+    default_chunks,
+    discard_store,
+    finish_store,
+    is_abandoned,
+    write_rows,
+)
 
-__all__ = ["grid", "project"]
+__all__ = ["grid", "grid_to_zarr", "project", "project_to_zarr"]
+
+# Parts when no dask.distributed client is active.
+_DEFAULT_PARTS = 2
+# Share of the estimated work spread evenly over the rows: the part of a gridder's
+# cost that scales with its rows (slab pins, swap traffic, zarr writes).
+_ROW_COST_SHARE = 0.05
+# After a failure, how long to wait for the other part tasks to notice the abandoned
+# store (they check it once per particle block) before removing it.
+_ABORT_GRACE_S = 120.0
 
 
 def _partial(
@@ -77,6 +110,19 @@ def _tree_sum(parts: list[Any], split_every: int) -> Any:
 
 
 def _blocks(positions: Any, smoothing_lengths: Any, amounts: Any) -> list[tuple]:
+    positions, smoothing_lengths, amounts = _aligned(positions, smoothing_lengths, amounts)
+    return list(
+        zip(
+            positions.to_delayed()[:, 0].tolist(),
+            smoothing_lengths.to_delayed().tolist(),
+            amounts.to_delayed().tolist(),
+            strict=True,
+        )
+    )
+
+
+def _aligned(positions: Any, smoothing_lengths: Any, amounts: Any) -> tuple[da.Array, ...]:
+    # Checked dask arrays whose blocks along axis 0 coincide (positions set them).
     positions = da.asarray(positions)
     smoothing_lengths = da.asarray(smoothing_lengths)
     amounts = da.asarray(amounts)
@@ -92,14 +138,7 @@ def _blocks(positions: Any, smoothing_lengths: Any, amounts: Any) -> list[tuple]
     rows = positions.chunks[0]
     smoothing_lengths = smoothing_lengths.rechunk((rows,))
     amounts = amounts.rechunk((rows,))
-    return list(
-        zip(
-            positions.to_delayed()[:, 0].tolist(),
-            smoothing_lengths.to_delayed().tolist(),
-            amounts.to_delayed().tolist(),
-            strict=True,
-        )
-    )
+    return positions, smoothing_lengths, amounts
 
 
 def _reduce(
@@ -221,3 +260,427 @@ def project(
         "axis": int(axis),
     }
     return _reduce(positions, smoothing_lengths, amounts, options, slab_rows, split_every)
+
+
+# -- one out-of-core gridder per part of the rows --------------------------------------
+
+
+class _ParticleArrays:
+    """The three dask particle arrays, opaque to dask.
+
+    Passed to a part task as a plain object, so that dask does not turn the arrays
+    into dependencies of the task (which would compute every particle on one worker
+    before the task starts); the task computes them block by block itself.
+    """
+
+    __slots__ = ("amounts", "positions", "smoothing_lengths")
+
+    def __init__(self, positions: da.Array, smoothing_lengths: da.Array, amounts: da.Array):
+        self.positions = positions
+        self.smoothing_lengths = smoothing_lengths
+        self.amounts = amounts
+
+    @property
+    def n_blocks(self) -> int:
+        """Number of particle blocks (along axis 0)."""
+        return int(self.positions.numblocks[0])
+
+    def block(self, index: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Block ``index`` of the three arrays, computed in this process."""
+        return dask.compute(
+            self.positions.blocks[index, 0],
+            self.smoothing_lengths.blocks[index],
+            self.amounts.blocks[index],
+            scheduler="sync",
+        )
+
+
+def _stats_summary(stats: dict[str, Any]) -> dict[str, Any]:
+    keys = ("limit", "peak_resident_bytes", "bytes_written", "bytes_read", "swap_outs", "swap_ins")
+    return {key: int(stats.get(key, 0)) for key in keys}
+
+
+def _grid_part(
+    part: int,
+    rows: tuple[int, int],
+    particles: _ParticleArrays,
+    temporary: str,
+    options: dict[str, Any],
+    worker_budget: int,
+    swap_dir: str | None,
+) -> dict[str, Any]:
+    # One part task: an out-of-core gridder of rows [start, stop) fed every particle
+    # block, its rows written into the store slab by slab.
+    started = time.perf_counter()
+    manager = ooc.MemoryManager(worker_budget, swap_dir=swap_dir, swap_policy="extend")
+    try:
+        with Gridder(rows=rows, manager=manager, **options) as gridder:
+            for index in range(particles.n_blocks):
+                if is_abandoned(temporary):
+                    raise RuntimeError(f"part {part}: the store was abandoned (another failed)")
+                gridder.add_chunk(particles.block(index))
+            result = gridder.result()
+            if isinstance(result, np.ndarray):
+                write_rows(temporary, rows[0], result)
+            else:
+                for start, _, slab in result.iter_blocks(const=True):
+                    write_rows(temporary, rows[0] + start, slab)
+                result.free()
+            diagnostics = gridder.diagnostics()
+        diagnostics["rows"] = list(diagnostics["rows"])
+        diagnostics["ooc"] = _stats_summary(manager.stats())
+    finally:
+        manager.close()
+    diagnostics["part"] = part
+    diagnostics["wall_s"] = time.perf_counter() - started
+    return diagnostics
+
+
+def _current_client() -> Any:
+    try:
+        from distributed import get_client
+    except ImportError:
+        return None
+    try:
+        return get_client()
+    except ValueError:
+        return None
+
+
+def _part_bounds(cuts: list[int], step: int, n0: int) -> list[tuple[int, int]]:
+    return [(min(a * step, n0), min(b * step, n0)) for a, b in itertools.pairwise(cuts)]
+
+
+def equal_part_rows(n0: int, step: int, parts: int) -> list[tuple[int, int]]:
+    """Rows of ``parts`` parts of about equal size, boundaries multiples of ``step``.
+
+    Parameters
+    ----------
+    n0 : int
+        Rows of the grid along axis 0.
+    step : int
+        Granularity of the boundaries (zarr chunk rows).
+    parts : int
+        Number of parts wanted; fewer when there are fewer than ``parts`` steps.
+
+    Returns
+    -------
+    list of (int, int)
+        Half-open row ranges partitioning ``range(n0)``, in order.
+    """
+    n_groups = -(-n0 // step)
+    parts = max(1, min(parts, n_groups))
+    cuts = [round(k * n_groups / parts) for k in range(parts + 1)]
+    return _part_bounds(cuts, step, n0)
+
+
+def balanced_part_rows(work: np.ndarray, step: int, parts: int) -> list[tuple[int, int]]:
+    """Rows of ``parts`` parts of about equal estimated work, boundaries multiples of ``step``.
+
+    Parameters
+    ----------
+    work : numpy.ndarray
+        Estimated work per row along axis 0, shape (n0,) (see ``mapper._slabs.row_work``).
+    step : int
+        Granularity of the boundaries (zarr chunk rows).
+    parts : int
+        Number of parts wanted; fewer when there are fewer than ``parts`` steps.
+
+    Returns
+    -------
+    list of (int, int)
+        Half-open row ranges partitioning ``range(n0)``, every part at least one step.
+    """
+    n0 = work.shape[0]
+    groups = np.add.reduceat(np.asarray(work, dtype=np.float64), np.arange(0, n0, step))
+    n_groups = groups.shape[0]
+    parts = max(1, min(parts, n_groups))
+    cumulative = np.concatenate([[0.0], np.cumsum(groups)])  # work before group b
+    cuts = [0]
+    for k in range(1, parts):
+        target = cumulative[-1] * k / parts
+        b = int(np.searchsorted(cumulative, target))
+        if b > 0 and target - cumulative[b - 1] < cumulative[min(b, n_groups)] - target:
+            b -= 1
+        # Every part keeps at least one group.
+        cuts.append(min(max(b, cuts[-1] + 1), n_groups - (parts - k)))
+    cuts.append(n_groups)
+    return _part_bounds(cuts, step, n0)
+
+
+def _block_row_work(
+    index: int, positions: np.ndarray, smoothing_lengths: np.ndarray, options: dict[str, Any]
+) -> np.ndarray:
+    pos, hsml, _ = validate_chunk(index, (positions, smoothing_lengths, np.zeros(len(positions))))
+    geometry = make_geometry(
+        options["box"], options["shape"], periodic=options["periodic"],
+        axis=options["projection_axis"],
+    )  # fmt: skip
+    cells = np.asarray(geometry.cell)
+    return row_work(
+        pos[:, geometry.axes[0]],
+        support_reach(hsml, options["method"], cells),
+        origin=geometry.lower[0],
+        cell_sizes=cells,
+        n_cells=geometry.shape[0],
+        periodic=geometry.periodic,
+    )
+
+
+def _estimated_row_work(blocks: list[tuple], options: dict[str, Any]) -> np.ndarray:
+    task = dask.delayed(_block_row_work, pure=True)
+    per_block = [task(b, pos, hsml, options) for b, (pos, hsml, _) in enumerate(blocks)]
+    (work,) = dask.compute(_tree_sum(per_block, 8))
+    work = np.asarray(work, dtype=np.float64)
+    return work + _ROW_COST_SHARE * work.sum() / work.shape[0]
+
+
+def _run_parts(
+    bounds: list[tuple[int, int]],
+    particles: _ParticleArrays,
+    temporary: Path,
+    options: dict[str, Any],
+    worker_budget: int,
+    swap_dir: str | None,
+) -> list[dict[str, Any]]:
+    arguments = [
+        (k, rows, particles, str(temporary), options, worker_budget, swap_dir)
+        for k, rows in enumerate(bounds)
+    ]
+    client = _current_client()
+    if client is None:
+        return [_grid_part(*args) for args in arguments]
+    tag = temporary.name.rsplit("-", 1)[-1]
+    futures = [
+        client.submit(_grid_part, *args, key=f"grid_to_zarr-{tag}-part-{args[0]}", pure=False)
+        for args in arguments
+    ]
+    try:
+        return client.gather(futures)
+    except BaseException:
+        # Stop the other parts (they see the abandoned store at their next block)
+        # and let them end before the store is removed, so that no late write
+        # recreates its directory.
+        abandon_store(temporary)
+        try:
+            from distributed import wait
+
+            wait(futures, timeout=_ABORT_GRACE_S)
+        except (Exception, KeyboardInterrupt):
+            pass
+        client.cancel(futures)
+        raise
+
+
+def _parts_to_zarr(
+    positions: Any,
+    smoothing_lengths: Any,
+    amounts: Any,
+    path: Any,
+    *,
+    options: dict[str, Any],
+    parts: int | None,
+    worker_budget: int | str,
+    swap_dir: str | None,
+    overwrite: bool,
+    balance: bool,
+    attributes: dict[str, Any] | None,
+) -> Path:
+    if options["method"] not in Gridder.METHODS:
+        raise ValueError(f"method must be one of {Gridder.METHODS}, got {options['method']!r}")
+    options["kernel"] = check_kernel(options["kernel"])
+    geometry = make_geometry(
+        options["box"], options["shape"], periodic=options["periodic"],
+        axis=options["projection_axis"],
+    )  # fmt: skip
+    options["shape"] = geometry.shape
+    budget = ooc.parse_size(worker_budget, "worker_budget")
+    if parts is None:
+        client = _current_client()
+        parts = len(client.nthreads()) if client is not None else _DEFAULT_PARTS
+    if int(parts) < 1:
+        raise ValueError(f"parts must be >= 1, got {parts}")
+    arrays = _aligned(positions, smoothing_lengths, amounts)
+    n0 = geometry.shape[0]
+    # Zarr chunks tile every gridder's slabs (slab rows are a multiple of the chunk rows
+    # and the parts start on chunk boundaries): no two writers share a chunk.
+    slab_rows = min(default_slab_rows(geometry.shape, budget), n0)
+    chunks = default_chunks(geometry.shape, 8, rows=slab_rows)
+    if balance:
+        work = _estimated_row_work(_blocks(*arrays), options)
+        bounds = balanced_part_rows(work, chunks[0], int(parts))
+    else:
+        bounds = equal_part_rows(n0, chunks[0], int(parts))
+    meta = {
+        **store_attributes(
+            options["box"], options["method"], options["kernel"], options["periodic"],
+            options["projection_axis"],
+        ),
+        **(attributes or {}),
+    }  # fmt: skip
+    temporary = create_partial_store(
+        path, geometry.shape, np.float64, chunks=chunks, attributes=meta, overwrite=overwrite
+    )
+    try:
+        diagnostics = _run_parts(
+            bounds, _ParticleArrays(*arrays), temporary, options, budget, swap_dir
+        )
+        summary = {
+            "parts": diagnostics,
+            "part_rows": [list(rows) for rows in bounds],
+            "amount_added": float(sum(d["amount_added"] for d in diagnostics)),
+        }
+        return finish_store(temporary, path, overwrite=overwrite, attributes=summary)
+    except BaseException:
+        discard_store(temporary)
+        raise
+
+
+def grid_to_zarr(
+    positions: Any,
+    smoothing_lengths: Any,
+    amounts: Any,
+    path: Any,
+    *,
+    box: Any,
+    shape: Any,
+    method: str = "snsb",
+    kernel: str = "cubic_spline",
+    periodic: bool = False,
+    parts: int | None = None,
+    worker_budget: int | str = "1GiB",
+    swap_dir: str | None = None,
+    overwrite: bool = False,
+    balance: bool = True,
+    attributes: dict[str, Any] | None = None,
+) -> Path:
+    """3D grid of dask particle arrays, out of core in parts, written to a zarr store.
+
+    The grid is cut along axis 0 into ``parts`` row ranges; one task per part runs an
+    out-of-core :class:`mapper.Gridder` of those rows under its own
+    ``ooc.MemoryManager(worker_budget, swap_dir=swap_dir)``, computes every particle
+    block itself, and writes its rows into the store slab by slab. The store reads as
+    complete only once every part has finished (see :mod:`mapper.zarr_io`); on any
+    failure (an error in a task, a KeyboardInterrupt here, a worker killed more often
+    than dask retries) the temporary store is removed and nothing at ``path`` reads as
+    complete. A part that dask retries after a killed worker rewrites all its rows.
+
+    Parameters
+    ----------
+    positions : dask.array.Array or array_like
+        Shape (N, 3), length units; its blocks along axis 0 are read one at a time by
+        every part. The arrays travel to the workers as task graphs and are computed
+        there, so they must be computable in any process (``da.from_zarr``, or
+        ``da.from_delayed`` readers that open an HDF5 file themselves; not arrays
+        holding open file handles).
+    smoothing_lengths : dask.array.Array or array_like
+        Kernel support radii H, shape (N,) (rechunked to match ``positions``).
+    amounts : dask.array.Array or array_like
+        Extensive per-particle amounts, shape (N,).
+    path : str or os.PathLike
+        Destination zarr v3 store, on a file system that every worker sees.
+    box, shape, method, kernel, periodic
+        As for :func:`mapper.grid`; ``method`` may be any of :attr:`Gridder.METHODS`.
+    parts : int, optional
+        Number of row ranges (tasks); default the number of workers of the current
+        ``dask.distributed`` client, else 2. Without a client the parts run one after
+        the other in this process.
+    worker_budget : int or str
+        ``ooc`` memory budget of each part's gridder (slabs and particle buckets),
+        bytes or a size string. A worker process needs about this plus the deposit
+        scratch (two thread-private copies of a slab band, at most 256 MiB), the
+        particle block in flight and the interpreter.
+    swap_dir : str, optional
+        Directory of each part's swap files (default the system temp directory).
+    overwrite : bool
+        Replace an existing store at ``path`` (only once the new one is complete).
+    balance : bool
+        Choose the part boundaries for about equal estimated work (one cheap pass over
+        the positions and smoothing lengths: particle-cell pairs per row); else equal
+        rows. Boundaries are multiples of the zarr chunk rows either way.
+    attributes : dict, optional
+        Extra JSON attributes of the store.
+
+    Returns
+    -------
+    pathlib.Path
+        ``path``. Amount per unit volume, shape ``shape``, indexed ``[ix, iy, iz]``;
+        open it with :func:`mapper.open_grid`. The store's attributes hold the run's
+        diagnostics: ``part_rows`` (the row ranges), ``parts`` (per part the
+        :meth:`Gridder.diagnostics`, its ``ooc`` counters ``peak_resident_bytes``,
+        ``bytes_written``, ``bytes_read``, ``swap_outs``, ``swap_ins``, and ``wall_s``)
+        and ``amount_added`` (sum of all particles' amounts).
+
+    Raises
+    ------
+    ValueError
+        On bad arguments; a bad particle block (NaN, mismatched lengths) raises when
+        computed, naming the block index (``chunk i``).
+    FileExistsError
+        When ``path`` exists and ``overwrite`` is false.
+    """
+    options = {
+        "box": np.asarray(box, dtype=np.float64).tolist(),
+        "shape": shape,
+        "method": method,
+        "kernel": kernel,
+        "periodic": bool(periodic),
+        "projection_axis": None,
+    }
+    return _parts_to_zarr(
+        positions, smoothing_lengths, amounts, path, options=options, parts=parts,
+        worker_budget=worker_budget, swap_dir=swap_dir, overwrite=overwrite, balance=balance,
+        attributes=attributes,
+    )  # fmt: skip
+
+
+def project_to_zarr(
+    positions: Any,
+    smoothing_lengths: Any,
+    amounts: Any,
+    path: Any,
+    *,
+    box: Any,
+    shape: Any,
+    axis: int = 2,
+    method: str = "snsb",
+    kernel: str = "cubic_spline",
+    periodic: bool = False,
+    parts: int | None = None,
+    worker_budget: int | str = "1GiB",
+    swap_dir: str | None = None,
+    overwrite: bool = False,
+    balance: bool = True,
+    attributes: dict[str, Any] | None = None,
+) -> Path:
+    """Native-2D projection of dask particle arrays, in parts, written to a zarr store.
+
+    As :func:`grid_to_zarr`, the parts being row ranges of axis 0 of the map.
+
+    Parameters
+    ----------
+    positions, smoothing_lengths, amounts, path
+        As for :func:`grid_to_zarr`.
+    box, shape, axis, method, kernel, periodic
+        As for :func:`mapper.project` (``shape`` has 2 entries).
+    parts, worker_budget, swap_dir, overwrite, balance, attributes
+        As for :func:`grid_to_zarr`.
+
+    Returns
+    -------
+    pathlib.Path
+        ``path``: amount per unit area over the two remaining axes in increasing order.
+    """
+    options = {
+        "box": np.asarray(box, dtype=np.float64).tolist(),
+        "shape": shape,
+        "method": method,
+        "kernel": kernel,
+        "periodic": bool(periodic),
+        "projection_axis": int(axis),
+    }
+    return _parts_to_zarr(
+        positions, smoothing_lengths, amounts, path, options=options, parts=parts,
+        worker_budget=worker_budget, swap_dir=swap_dir, overwrite=overwrite, balance=balance,
+        attributes=attributes,
+    )  # fmt: skip

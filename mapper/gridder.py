@@ -140,6 +140,9 @@ class Gridder:
     :func:`mapper.project` (amount per unit area).
     """
 
+    #: The gridding methods a gridder accepts.
+    METHODS = _METHODS
+
     def __init__(
         self,
         box: Any,
@@ -456,11 +459,9 @@ class Gridder:
             )
         grid = self.result()
         meta = {
-            "box": self.box.tolist(),
-            "method": self.method,
-            "kernel": self.kernel,
-            "periodic": self.periodic,
-            "projection_axis": self.projection_axis,
+            **store_attributes(
+                self.box, self.method, self.kernel, self.periodic, self.projection_axis
+            ),
             **(attributes or {}),
         }
         chunks = default_chunks(self.shape, 8, rows=self.layout.rows)
@@ -541,6 +542,19 @@ class Gridder:
                 self._result.free()
             self._result = None
         self.close()
+
+
+def store_attributes(
+    box: Any, method: str, kernel: str, periodic: bool, projection_axis: int | None
+) -> dict[str, Any]:
+    """JSON attributes stored with every grid written to zarr: how it was made."""
+    return {
+        "box": np.asarray(box, dtype=np.float64).tolist(),
+        "method": method,
+        "kernel": kernel,
+        "periodic": bool(periodic),
+        "projection_axis": projection_axis,
+    }
 
 
 def _check_rows(rows: Any, n0: int) -> tuple[int, int]:

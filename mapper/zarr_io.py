@@ -5,10 +5,18 @@ place only once every slab is in and the completion marker is set, so a run that
 interrupted (KeyboardInterrupt, a killed process) never leaves a store that reads as
 complete: the destination does not exist, and a left-over temporary store lacks the
 marker. :func:`open_grid` refuses any store without the marker.
+
+The steps are also available one by one, for a store that several processes write
+(:func:`mapper.distributed.grid_to_zarr`): :func:`create_partial_store` makes the
+temporary store, :func:`write_rows` writes rows into it from any process (each writer
+covering whole zarr chunks along axis 0, so that no two writers share a chunk),
+:func:`finish_store` marks it complete and renames it into place, and
+:func:`abandon_store` / :func:`discard_store` take it apart after a failure.
 """
 
 from __future__ import annotations
 
+import contextlib
 import os
 import shutil
 import uuid
@@ -23,13 +31,21 @@ __all__ = [
     "COMPLETE_ATTRIBUTE",
     "IncompleteStoreError",
     "ZarrGridWriter",
+    "abandon_store",
+    "create_partial_store",
     "default_chunks",
+    "discard_store",
+    "finish_store",
+    "is_abandoned",
     "open_grid",
     "write_grid",
+    "write_rows",
 ]
 
 COMPLETE_ATTRIBUTE = "sphooc_complete"
 _PARTIAL_TAG = ".partial-"
+# The zarr v3 array metadata document: its absence marks a store being taken apart.
+_METADATA = "zarr.json"
 # Target size of one zarr chunk: large enough that the per-chunk overhead of zarr
 # stays small, small enough that a reader of a sub-volume reads little extra.
 _CHUNK_BYTES = 8 << 20
@@ -54,6 +70,173 @@ def default_chunks(shape: tuple[int, ...], itemsize: int, rows: int | None = Non
         while rows % first:
             first -= 1
     return (first, *tail)
+
+
+def create_partial_store(
+    path: str | os.PathLike[str],
+    shape: tuple[int, ...],
+    dtype: Any = np.float64,
+    *,
+    chunks: tuple[int, ...] | None = None,
+    attributes: dict[str, Any] | None = None,
+    overwrite: bool = False,
+    compression_level: int = 1,
+) -> Path:
+    """Create the empty, not yet complete store of a grid beside its destination.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        Destination directory of the finished store.
+    shape : tuple of int
+        Grid shape.
+    dtype : numpy dtype
+        Grid dtype.
+    chunks : tuple of int, optional
+        Zarr chunk shape; :func:`default_chunks` when omitted.
+    attributes : dict, optional
+        JSON attributes stored with the array.
+    overwrite : bool
+        Whether an existing store at ``path`` may be replaced by :func:`finish_store`.
+    compression_level : int
+        Zstandard level (1 is fast; grids compress mostly through their empty cells).
+
+    Returns
+    -------
+    pathlib.Path
+        The temporary store (a hidden sibling of ``path``), marked incomplete.
+
+    Raises
+    ------
+    FileExistsError
+        When ``path`` exists and ``overwrite`` is false.
+    """
+    import zarr  # on demand: importing zarr costs about a second
+    import zarr.codecs
+
+    path = Path(path)
+    if path.exists() and not overwrite:
+        raise FileExistsError(f"path: {path} exists (pass overwrite=True)")
+    shape = tuple(int(n) for n in shape)
+    dtype = np.dtype(dtype)
+    temporary = path.with_name(f".{path.name}{_PARTIAL_TAG}{uuid.uuid4().hex[:12]}")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    zarr.create_array(
+        store=str(temporary),
+        shape=shape,
+        chunks=chunks or default_chunks(shape, dtype.itemsize),
+        dtype=dtype,
+        compressors=zarr.codecs.ZstdCodec(level=compression_level),
+        fill_value=0,
+        attributes={**(attributes or {}), COMPLETE_ATTRIBUTE: False},
+    )
+    return temporary
+
+
+def _open_partial(temporary: Path) -> Any:
+    import zarr
+
+    if not (temporary / _METADATA).exists():
+        raise FileNotFoundError(f"temporary store {temporary} is gone (its write was abandoned)")
+    return zarr.open_array(str(temporary), mode="r+")
+
+
+def write_rows(temporary: str | os.PathLike[str], start: int, rows: np.ndarray) -> None:
+    """Write ``rows`` as rows ``start:start + len(rows)`` of a partial store.
+
+    Callable from any process that sees the store. The rows must cover whole zarr
+    chunks along axis 0 (start on a chunk boundary, end on one or at the grid's end),
+    so that concurrent writers of different rows never share a chunk.
+
+    Parameters
+    ----------
+    temporary : str or os.PathLike
+        Store made by :func:`create_partial_store`.
+    start : int
+        First row along axis 0.
+    rows : numpy.ndarray
+        Shape ``(n, *shape[1:])``.
+
+    Raises
+    ------
+    FileNotFoundError
+        When the store was abandoned or removed meanwhile.
+    ValueError
+        When the rows do not fit the grid or do not cover whole chunks.
+    """
+    array = _open_partial(Path(temporary))
+    rows = np.asarray(rows)
+    stop = start + rows.shape[0]
+    if rows.shape[1:] != tuple(array.shape[1:]) or not 0 <= start < stop <= array.shape[0]:
+        raise ValueError(
+            f"rows: shape {rows.shape} at row {start} does not fit the grid {array.shape}"
+        )
+    step = array.chunks[0]
+    if start % step or (stop % step and stop != array.shape[0]):
+        raise ValueError(f"rows {start}:{stop} do not cover whole zarr chunks of {step} rows")
+    array[start:stop] = rows
+
+
+def finish_store(
+    temporary: str | os.PathLike[str],
+    path: str | os.PathLike[str],
+    *,
+    overwrite: bool = False,
+    attributes: dict[str, Any] | None = None,
+) -> Path:
+    """Mark a partial store complete and rename it to ``path``.
+
+    Parameters
+    ----------
+    temporary : str or os.PathLike
+        Store made by :func:`create_partial_store`, every row written.
+    path : str or os.PathLike
+        Destination.
+    overwrite : bool
+        Replace an existing store at ``path``.
+    attributes : dict, optional
+        JSON attributes added now (diagnostics of the run, ...).
+
+    Returns
+    -------
+    pathlib.Path
+        ``path``. On failure the temporary store is removed and ``path`` is untouched.
+    """
+    temporary, path = Path(temporary), Path(path)
+    try:
+        array = _open_partial(temporary)
+        array.attrs.update({**(attributes or {}), COMPLETE_ATTRIBUTE: True})
+        if path.exists():
+            if not overwrite:
+                raise FileExistsError(f"path: {path} exists (pass overwrite=True)")
+            shutil.rmtree(path)
+        os.replace(temporary, path)
+    except BaseException:
+        shutil.rmtree(temporary, ignore_errors=True)
+        raise
+    return path
+
+
+def abandon_store(temporary: str | os.PathLike[str]) -> None:
+    """Remove a partial store's metadata: it no longer opens, and writers stop.
+
+    The first step of taking a store apart while other processes may still write
+    into it: :func:`write_rows` refuses a store without metadata, so a writer that
+    checks first does not recreate the directory after :func:`discard_store`.
+    """
+    with contextlib.suppress(FileNotFoundError):
+        (Path(temporary) / _METADATA).unlink()
+
+
+def discard_store(temporary: str | os.PathLike[str]) -> None:
+    """Remove a partial store entirely (after a failed or interrupted write)."""
+    abandon_store(temporary)
+    shutil.rmtree(temporary, ignore_errors=True)
+
+
+def is_abandoned(temporary: str | os.PathLike[str]) -> bool:
+    """Whether a partial store was abandoned or removed (writers should stop)."""
+    return not (Path(temporary) / _METADATA).exists()
 
 
 class ZarrGridWriter:
@@ -101,25 +284,20 @@ class ZarrGridWriter:
         self._attributes = dict(attributes or {})
         self._overwrite = overwrite
         self._level = compression_level
-        self._temporary = self.path.with_name(
-            f".{self.path.name}{_PARTIAL_TAG}{uuid.uuid4().hex[:12]}"
-        )
+        self._temporary: Path | None = None
         self._array: Any = None
 
     def __enter__(self) -> ZarrGridWriter:
-        import zarr  # on demand: importing zarr costs about a second
-        import zarr.codecs
-
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._array = zarr.create_array(
-            store=str(self._temporary),
-            shape=self.shape,
+        self._temporary = create_partial_store(
+            self.path,
+            self.shape,
+            self.dtype,
             chunks=self.chunks,
-            dtype=self.dtype,
-            compressors=zarr.codecs.ZstdCodec(level=self._level),
-            fill_value=0,
-            attributes={**self._attributes, COMPLETE_ATTRIBUTE: False},
+            attributes=self._attributes,
+            overwrite=self._overwrite,
+            compression_level=self._level,
         )
+        self._array = _open_partial(self._temporary)
         return self
 
     def write(self, start: int, stop: int, slab: np.ndarray) -> None:
@@ -157,17 +335,12 @@ class ZarrGridWriter:
         exc: BaseException | None,
         traceback: TracebackType | None,
     ) -> None:
-        if exc_type is not None:
-            shutil.rmtree(self._temporary, ignore_errors=True)
+        if self._temporary is None:
             return
-        try:
-            self._array.attrs[COMPLETE_ATTRIBUTE] = True
-            if self.path.exists() and self._overwrite:
-                shutil.rmtree(self.path)
-            os.replace(self._temporary, self.path)
-        except BaseException:
-            shutil.rmtree(self._temporary, ignore_errors=True)
-            raise
+        if exc_type is not None:
+            discard_store(self._temporary)
+            return
+        finish_store(self._temporary, self.path, overwrite=self._overwrite)
 
 
 def write_grid(

@@ -17,17 +17,6 @@ from mapper.zarr_io import open_grid, write_grid
 BOX = ((-1.0, 1.0), (0.0, 1.5), (0.0, 1.0))
 
 
-@pytest.fixture(scope="module")
-def client():
-    distributed_ = pytest.importorskip("distributed")
-    cluster = distributed_.LocalCluster(
-        n_workers=2, processes=True, threads_per_worker=1, dashboard_address=None
-    )
-    with distributed_.Client(cluster) as c:
-        yield c
-    cluster.close()
-
-
 def _particles(n=2000, seed=3):
     rng = np.random.default_rng(seed)
     lower = np.array([b[0] for b in BOX])
