@@ -11,6 +11,15 @@ Modes (``--mode``):
 * ``dask``: :func:`mapper.distributed.grid` on a 2-worker ``LocalCluster``, the
   particle blocks read from the file by the workers, the grid cut into slabs and
   written to zarr slab row by slab row.
+* ``dask-parts``: :func:`mapper.distributed.grid_to_zarr` on a ``LocalCluster`` of
+  ``--workers`` processes x 1 thread: the grid is cut by rows into one part per
+  worker, each an out-of-core ``Gridder`` under its own ``ooc`` budget that reads every
+  particle block from the file itself and writes its rows to zarr. ``--budget`` is the
+  whole process tree's: ``--client-reserve`` goes to this process (client and
+  scheduler) and the nannies, ``--worker-reserve`` per worker to what lies outside
+  ``ooc`` (interpreter, deposit scratch, the particle block in flight), and the rest,
+  split evenly, is each worker's ``ooc`` budget. Each worker's ``memory_limit`` (the
+  nanny restarts a worker past 95 % of it) is 1.5 x (its ``ooc`` budget + its reserve).
 
 Every mode prints wall time, the particle-cell pairs visited (estimated as
 ``sum_j max(1, 4/3 pi (H_j / dx)^3)``), nanoseconds per pair, and the process's
@@ -21,6 +30,8 @@ Usage::
     python bench/stream_data.py /work/big/p.h5 --particles 5e7
     ../shared/tools/memcap 2400M python bench/stream_grid.py /work/big/p.h5 --shape 1024 \\
         --budget 2GiB --mode ooc
+    ../shared/tools/memcap 2400M python bench/stream_grid.py /work/big/p.h5 --shape 1024 \\
+        --budget 2GiB --chunk 262144 --swap-dir /work/big --mode dask-parts
     python bench/stream_grid.py /work/big/p.h5 --shape 512 --mode incore
 """
 
@@ -116,10 +127,10 @@ def _read_rows(path: str, name: str, start: int, stop: int) -> np.ndarray:
         return f["PartType0"][name][start:stop]
 
 
-def _run_dask(args: argparse.Namespace) -> dict:
+def _hdf5_columns(args: argparse.Namespace) -> dict:
+    # Dask arrays whose blocks are read from the file by whichever process computes them.
     import dask
     import dask.array as da
-    from distributed import Client, LocalCluster
 
     with h5py.File(args.path, "r") as f:
         n = f["PartType0/SmoothingLength"].shape[0]
@@ -135,6 +146,13 @@ def _run_dask(args: argparse.Namespace) -> dict:
             for s in range(0, n, rows)
         ]
         columns[name] = da.concatenate(blocks)
+    return columns
+
+
+def _run_dask(args: argparse.Namespace) -> dict:
+    from distributed import Client, LocalCluster
+
+    columns = _hdf5_columns(args)
     worker_memory = ooc.parse_size(args.budget) // args.workers
     cluster = LocalCluster(
         n_workers=args.workers, threads_per_worker=1, processes=True,
@@ -159,18 +177,101 @@ def _run_dask(args: argparse.Namespace) -> dict:
     return out
 
 
+def _peak_rss() -> int:
+    with open("/proc/self/status") as f:
+        for line in f:
+            if line.startswith("VmHWM:"):
+                return int(line.split()[1]) * 1024
+    return 0
+
+
+def _run_dask_parts(args: argparse.Namespace) -> dict:
+    import dask
+    from distributed import Client, LocalCluster
+
+    from mapper.zarr_io import open_grid
+
+    columns = _hdf5_columns(args)
+    budget = ooc.parse_size(args.budget)
+    worker_reserve = ooc.parse_size(args.worker_reserve)
+    client_reserve = ooc.parse_size(args.client_reserve)
+    worker_budget = (budget - client_reserve - args.workers * worker_reserve) // args.workers
+    if worker_budget <= 0:
+        raise SystemExit("--budget leaves no ooc budget after the reserves")
+    memory_limit = int(1.5 * (worker_budget + worker_reserve))
+    # The workers hold no dask-managed data to spill (the gridders' memory is ooc's), so
+    # only the nanny's pause and terminate thresholds apply.
+    dask.config.set({"distributed.worker.memory.target": False,
+                     "distributed.worker.memory.spill": False})  # fmt: skip
+    cluster = LocalCluster(
+        n_workers=args.workers, threads_per_worker=1, processes=True,
+        memory_limit=memory_limit, dashboard_address=None,
+    )  # fmt: skip
+    client = Client(cluster)
+    target = args.zarr or os.path.join(args.swap_dir or tempfile.gettempdir(), "parts_grid.zarr")
+    start = time.perf_counter()
+    distributed.grid_to_zarr(
+        columns["Coordinates"], columns["SmoothingLength"], columns["Masses"], target,
+        box=BOX, shape=args.shape, method=args.method, periodic=True,
+        worker_budget=worker_budget, swap_dir=args.swap_dir, overwrite=True,
+    )  # fmt: skip
+    grid_s = time.perf_counter() - start
+    worker_peaks = client.run(_peak_rss)
+    client.close()
+    cluster.close()
+    stored = open_grid(target)
+    total = 0.0
+    for i in range(0, args.shape, stored.chunks[0]):
+        total += float(stored[i : i + stored.chunks[0]].sum())
+    parts = [
+        {
+            "rows": d["rows"], "slabs": d["n_slabs"], "slab_rows": d["slab_rows"],
+            "passes": d["passes"], "touching": d["n_touching"],
+            "swap_written_MiB": round(d["ooc"]["bytes_written"] / MiB),
+            "swap_read_MiB": round(d["ooc"]["bytes_read"] / MiB),
+            "ooc_peak_MiB": round(d["ooc"]["peak_resident_bytes"] / MiB),
+            "wall_s": round(d["wall_s"], 1),
+        }
+        for d in stored.attrs["parts"]
+    ]  # fmt: skip
+    out = {
+        "grid_s": grid_s,
+        "integral": total / args.shape**3,
+        "memory split": f"ooc budget {worker_budget / MiB:.0f} MiB per worker, worker "
+        f"reserve {worker_reserve / MiB:.0f} MiB, client reserve {client_reserve / MiB:.0f} "
+        f"MiB, memory_limit {memory_limit / MiB:.0f} MiB per worker",
+        "parts": parts,
+        "worker VmHWM MiB": sorted(round(v / MiB) for v in worker_peaks.values()),
+        "zarr": target,
+    }
+    if not args.zarr:
+        shutil.rmtree(target, ignore_errors=True)
+    return out
+
+
 def main() -> None:
     """Command-line entry point."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("path")
     parser.add_argument("--shape", type=int, default=1024)
-    parser.add_argument("--mode", choices=("ooc", "incore", "dask"), default="ooc")
+    parser.add_argument(
+        "--mode", choices=("ooc", "incore", "dask", "dask-parts"), default="ooc"
+    )
     parser.add_argument("--method", default="snsb")
     parser.add_argument("--budget", default="2GiB", help="whole-process memory budget")
     parser.add_argument(
         "--reserve", default="640MiB",
         help="part of the budget kept outside ooc: deposit scratch (256 MiB), the "
         "particle chunk in flight and its copies, bucket tails",
+    )  # fmt: skip
+    parser.add_argument(
+        "--worker-reserve", default="320MiB",
+        help="dask-parts: per worker, memory outside ooc (interpreter, deposit scratch, "
+        "the particle block in flight)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--client-reserve", default="384MiB",
+        help="dask-parts: this process (client, scheduler) and the nannies",
     )  # fmt: skip
     parser.add_argument("--swap-dir", default=None)
     parser.add_argument("--zarr", default=None)
@@ -180,16 +281,23 @@ def main() -> None:
     args = parser.parse_args()
 
     baseline = _status()
-    runner = {"ooc": _run_ooc, "incore": _run_incore, "dask": _run_dask}[args.mode]
+    runner = {
+        "ooc": _run_ooc, "incore": _run_incore, "dask": _run_dask, "dask-parts": _run_dask_parts
+    }[args.mode]  # fmt: skip
     out = runner(args)
     status = _status()
     pairs = _pairs(args.path, args.shape)
     print(f"mode {args.mode}  shape {args.shape}^3  method {args.method}  file {args.path}")
     print(f"grid time {out['grid_s']:.1f} s   pairs {pairs:.3e}   "
           f"{out['grid_s'] / pairs * 1e9:.2f} ns/pair")  # fmt: skip
-    for key in ("zarr_s", "integral", "slab_rows", "result", "gridder"):
+    for key in (
+        "zarr_s", "integral", "slab_rows", "result", "gridder", "memory split",
+        "worker VmHWM MiB",
+    ):  # fmt: skip
         if key in out:
             print(f"{key} {out[key]}")
+    for part in out.get("parts", []):
+        print(f"part {part}")
     if "stats" in out:
         st = out["stats"]
         print(

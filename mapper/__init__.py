@@ -35,8 +35,9 @@ __all__ = [
 ]
 
 # Streaming, out-of-core and distributed gridding (mapper.gridder, mapper.zarr_io). The
-# dask entry points live in mapper.distributed (``mapper.distributed.grid``/``project``),
-# imported on demand so that ``import mapper`` does not import dask.
+# dask entry points live in mapper.distributed (``mapper.distributed.grid``/``project``,
+# ``grid_to_zarr``/``project_to_zarr``, the last two also as ``mapper.grid_to_zarr``...),
+# imported on first use so that ``import mapper`` does not import dask.
 from mapper.gridder import Gridder, grid_chunks, project_chunks
 from mapper.zarr_io import IncompleteStoreError, open_grid, write_grid
 
@@ -44,7 +45,20 @@ __all__ += [
     "Gridder",
     "IncompleteStoreError",
     "grid_chunks",
+    "grid_to_zarr",
     "open_grid",
     "project_chunks",
+    "project_to_zarr",
     "write_grid",
 ]
+
+_ON_DEMAND = {"grid_to_zarr": "mapper.distributed", "project_to_zarr": "mapper.distributed"}
+
+
+def __getattr__(name: str) -> object:
+    # PEP 562: the dask-based entry points are imported when first asked for.
+    if name in _ON_DEMAND:
+        import importlib
+
+        return getattr(importlib.import_module(_ON_DEMAND[name]), name)
+    raise AttributeError(f"module 'mapper' has no attribute {name!r}")

@@ -129,7 +129,8 @@ class Gridder:
         Bucket volume that triggers a pass over the slabs (default: the budget).
     bucket_block : int, optional
         Particles per sealed bucket block (the unit swapped out when buckets spill);
-        by default 32768, or fewer so that a block takes at most 1/16 of the budget.
+        by default 32768, or fewer so that a block takes at most 1/16 of the budget
+        and the unsealed tails of all buckets (numpy, outside the manager) at most 1/8.
     keep_s_values : bool
         Keep every particle's S value (8 bytes each, in ooc blocks) for
         :meth:`s_values` (whole-axis gridders only).
@@ -188,7 +189,17 @@ class Gridder:
         self._n_columns = 6 if method == "snsb" else 5
         if bucket_block is None:
             # Small budgets get small bucket blocks: one must never need the whole budget.
-            bucket_block = max(1, min(_BUCKET_PARTICLES, limit // (16 * 8 * self._n_columns)))
+            # The numpy tails of all buckets (each up to one block, outside the manager)
+            # stay within 1/8 of the budget however many slabs there are.
+            record = 8 * self._n_columns
+            bucket_block = max(
+                1,
+                min(
+                    _BUCKET_PARTICLES,
+                    limit // (16 * record),
+                    limit // (8 * record * self.layout.n_slabs),
+                ),
+            )
         if bucket_block < 1:
             raise ValueError(f"bucket_block must be >= 1, got {bucket_block}")
         self._bucket_block = int(bucket_block)

@@ -102,3 +102,19 @@ def test_rows_argument_errors():
     with pytest.raises(ValueError, match="grid_to_zarr"):
         gridder.to_zarr("unused.zarr")
     gridder.close()
+
+
+def test_grid_to_zarr_without_a_client_runs_the_parts_here(tmp_path):
+    da = pytest.importorskip("dask.array")
+    from mapper import distributed
+
+    pos, hsml, amounts = _particles(800, seed=4)
+    path = distributed.project_to_zarr(
+        da.from_array(pos, chunks=(300, 3)), hsml, amounts, tmp_path / "map.zarr", box=BOX,
+        shape=(24, 10), axis=1, periodic=True, parts=3, worker_budget="8KiB",
+    )  # fmt: skip
+    expected = mapper.project(pos, hsml, amounts, box=BOX, shape=(24, 10), axis=1, periodic=True)
+    stored = mapper.open_grid(path)
+    assert np.abs(stored[:] - expected).max() <= 1e-12 * np.abs(expected).max()
+    assert len(stored.attrs["parts"]) == 3
+    assert stored.attrs["projection_axis"] == 1
