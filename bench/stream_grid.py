@@ -214,6 +214,7 @@ def _run_dask_parts(args: argparse.Namespace) -> dict:
         columns["Coordinates"], columns["SmoothingLength"], columns["Masses"], target,
         box=BOX, shape=args.shape, method=args.method, periodic=True,
         worker_budget=worker_budget, swap_dir=args.swap_dir, overwrite=True,
+        pass_bytes=args.pass_bytes,
     )  # fmt: skip
     grid_s = time.perf_counter() - start
     worker_peaks = client.run(_peak_rss)
@@ -272,6 +273,10 @@ def main() -> None:
     parser.add_argument(
         "--client-reserve", default="384MiB",
         help="dask-parts: this process (client, scheduler) and the nannies",
+    )  # fmt: skip
+    parser.add_argument(
+        "--pass-bytes", default=None,
+        help="dask-parts: bucket volume per pass over a part's slabs (default its ooc budget)",
     )  # fmt: skip
     parser.add_argument("--swap-dir", default=None)
     parser.add_argument("--zarr", default=None)

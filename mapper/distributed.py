@@ -308,13 +308,14 @@ def _grid_part(
     options: dict[str, Any],
     worker_budget: int,
     swap_dir: str | None,
+    pass_bytes: int | None,
 ) -> dict[str, Any]:
     # One part task: an out-of-core gridder of rows [start, stop) fed every particle
     # block, its rows written into the store slab by slab.
     started = time.perf_counter()
     manager = ooc.MemoryManager(worker_budget, swap_dir=swap_dir, swap_policy="extend")
     try:
-        with Gridder(rows=rows, manager=manager, **options) as gridder:
+        with Gridder(rows=rows, manager=manager, pass_bytes=pass_bytes, **options) as gridder:
             for index in range(particles.n_blocks):
                 if is_abandoned(temporary):
                     raise RuntimeError(f"part {part}: the store was abandoned (another failed)")
@@ -442,9 +443,10 @@ def _run_parts(
     options: dict[str, Any],
     worker_budget: int,
     swap_dir: str | None,
+    pass_bytes: int | None,
 ) -> list[dict[str, Any]]:
     arguments = [
-        (k, rows, particles, str(temporary), options, worker_budget, swap_dir)
+        (k, rows, particles, str(temporary), options, worker_budget, swap_dir, pass_bytes)
         for k, rows in enumerate(bounds)
     ]
     client = _current_client()
@@ -482,6 +484,7 @@ def _parts_to_zarr(
     parts: int | None,
     worker_budget: int | str,
     swap_dir: str | None,
+    pass_bytes: int | str | None,
     overwrite: bool,
     balance: bool,
     attributes: dict[str, Any] | None,
@@ -495,6 +498,8 @@ def _parts_to_zarr(
     )  # fmt: skip
     options["shape"] = geometry.shape
     budget = ooc.parse_size(worker_budget, "worker_budget")
+    if pass_bytes is not None:
+        pass_bytes = ooc.parse_size(pass_bytes, "pass_bytes")
     if parts is None:
         client = _current_client()
         parts = len(client.nthreads()) if client is not None else _DEFAULT_PARTS
@@ -518,12 +523,14 @@ def _parts_to_zarr(
         ),
         **(attributes or {}),
     }  # fmt: skip
+    # Absolute, so that workers with another working directory find the store.
+    path = Path(path).absolute()
     temporary = create_partial_store(
         path, geometry.shape, np.float64, chunks=chunks, attributes=meta, overwrite=overwrite
     )
     try:
         diagnostics = _run_parts(
-            bounds, _ParticleArrays(*arrays), temporary, options, budget, swap_dir
+            bounds, _ParticleArrays(*arrays), temporary, options, budget, swap_dir, pass_bytes
         )
         summary = {
             "parts": diagnostics,
@@ -550,6 +557,7 @@ def grid_to_zarr(
     parts: int | None = None,
     worker_budget: int | str = "1GiB",
     swap_dir: str | None = None,
+    pass_bytes: int | str | None = None,
     overwrite: bool = False,
     balance: bool = True,
     attributes: dict[str, Any] | None = None,
@@ -592,6 +600,10 @@ def grid_to_zarr(
         particle block in flight and the interpreter.
     swap_dir : str, optional
         Directory of each part's swap files (default the system temp directory).
+    pass_bytes : int or str, optional
+        Bucket volume that makes a part's gridder run a pass over its slabs (default
+        ``worker_budget``). Each pass swaps the part's slabs in and out once, so a
+        larger value means fewer passes, and more bucket blocks swapped out meanwhile.
     overwrite : bool
         Replace an existing store at ``path`` (only once the new one is complete).
     balance : bool
@@ -629,8 +641,8 @@ def grid_to_zarr(
     }
     return _parts_to_zarr(
         positions, smoothing_lengths, amounts, path, options=options, parts=parts,
-        worker_budget=worker_budget, swap_dir=swap_dir, overwrite=overwrite, balance=balance,
-        attributes=attributes,
+        worker_budget=worker_budget, swap_dir=swap_dir, pass_bytes=pass_bytes,
+        overwrite=overwrite, balance=balance, attributes=attributes,
     )  # fmt: skip
 
 
@@ -649,6 +661,7 @@ def project_to_zarr(
     parts: int | None = None,
     worker_budget: int | str = "1GiB",
     swap_dir: str | None = None,
+    pass_bytes: int | str | None = None,
     overwrite: bool = False,
     balance: bool = True,
     attributes: dict[str, Any] | None = None,
@@ -663,7 +676,7 @@ def project_to_zarr(
         As for :func:`grid_to_zarr`.
     box, shape, axis, method, kernel, periodic
         As for :func:`mapper.project` (``shape`` has 2 entries).
-    parts, worker_budget, swap_dir, overwrite, balance, attributes
+    parts, worker_budget, swap_dir, pass_bytes, overwrite, balance, attributes
         As for :func:`grid_to_zarr`.
 
     Returns
@@ -681,6 +694,6 @@ def project_to_zarr(
     }
     return _parts_to_zarr(
         positions, smoothing_lengths, amounts, path, options=options, parts=parts,
-        worker_budget=worker_budget, swap_dir=swap_dir, overwrite=overwrite, balance=balance,
-        attributes=attributes,
+        worker_budget=worker_budget, swap_dir=swap_dir, pass_bytes=pass_bytes,
+        overwrite=overwrite, balance=balance, attributes=attributes,
     )  # fmt: skip

@@ -88,9 +88,10 @@ def test_balance_follows_the_work(client, tmp_path):
     expected = mapper.grid(pos, hsml, amounts, box=BOX, shape=SHAPE_3D)
     stores = {}
     for balance in (False, True):
+        # With a pass volume far above the buckets' one pass runs, at the end.
         path = distributed.grid_to_zarr(
             dpos, hsml, amounts, tmp_path / f"{balance}.zarr", box=BOX, shape=SHAPE_3D,
-            worker_budget="32KiB", balance=balance,
+            worker_budget="32KiB", balance=balance, pass_bytes="64MiB" if balance else None,
         )  # fmt: skip
         stores[balance] = open_grid(path)
         assert _relative(stores[balance][:], expected) <= 1e-12
@@ -100,6 +101,10 @@ def test_balance_follows_the_work(client, tmp_path):
     touched = [p["n_touching"] for p in stores[True].attrs["parts"]]
     equal = [p["n_touching"] for p in stores[False].attrs["parts"]]
     assert max(touched) - min(touched) < max(equal) - min(equal)
+    # The upper part is out of core (the lower one may fit its budget: no passes).
+    assert [p["passes"] for p in stores[True].attrs["parts"]][1] == 1
+    assert max(p["passes"] for p in stores[True].attrs["parts"]) == 1
+    assert min(p["passes"] for p in stores[False].attrs["parts"]) > 1
 
 
 def test_nan_block_names_its_index_and_leaves_nothing(client, tmp_path):
