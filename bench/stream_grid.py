@@ -19,7 +19,8 @@ Modes (``--mode``):
   scheduler) and the nannies, ``--worker-reserve`` per worker to what lies outside
   ``ooc`` (interpreter, deposit scratch, the particle block in flight), and the rest,
   split evenly, is each worker's ``ooc`` budget. Each worker's ``memory_limit`` (the
-  nanny restarts a worker past 95 % of it) is 1.5 x (its ``ooc`` budget + its reserve).
+  nanny restarts a worker past 95 % of it) is 1.5 x (its ``ooc`` budget + its reserve);
+  each worker's numba kernels run on cores / workers threads (``NUMBA_NUM_THREADS``).
 
 Every mode prints wall time, the particle-cell pairs visited (estimated as
 ``sum_j max(1, 4/3 pi (H_j / dx)^3)``), nanoseconds per pair, and the process's
@@ -203,9 +204,13 @@ def _run_dask_parts(args: argparse.Namespace) -> dict:
     # only the nanny's pause and terminate thresholds apply.
     dask.config.set({"distributed.worker.memory.target": False,
                      "distributed.worker.memory.spill": False})  # fmt: skip
+    # The numba kernels of each worker get their share of the cores: two workers with
+    # a thread per core each ran 1.7x slower on 2 cores.
+    numba_threads = max(1, (os.cpu_count() or 1) // args.workers)
     cluster = LocalCluster(
         n_workers=args.workers, threads_per_worker=1, processes=True,
         memory_limit=memory_limit, dashboard_address=None,
+        env={"NUMBA_NUM_THREADS": str(numba_threads)},
     )  # fmt: skip
     client = Client(cluster)
     target = args.zarr or os.path.join(args.swap_dir or tempfile.gettempdir(), "parts_grid.zarr")
@@ -240,7 +245,8 @@ def _run_dask_parts(args: argparse.Namespace) -> dict:
         "integral": total / args.shape**3,
         "memory split": f"ooc budget {worker_budget / MiB:.0f} MiB per worker, worker "
         f"reserve {worker_reserve / MiB:.0f} MiB, client reserve {client_reserve / MiB:.0f} "
-        f"MiB, memory_limit {memory_limit / MiB:.0f} MiB per worker",
+        f"MiB, memory_limit {memory_limit / MiB:.0f} MiB per worker, {numba_threads} numba "
+        "thread(s) per worker",
         "parts": parts,
         "worker VmHWM MiB": sorted(round(v / MiB) for v in worker_peaks.values()),
         "zarr": target,

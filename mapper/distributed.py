@@ -597,7 +597,10 @@ def grid_to_zarr(
         ``ooc`` memory budget of each part's gridder (slabs and particle buckets),
         bytes or a size string. A worker process needs about this plus the deposit
         scratch (two thread-private copies of a slab band, at most 256 MiB), the
-        particle block in flight and the interpreter.
+        particle block in flight and the interpreter. The deposit kernels of every part
+        run on ``NUMBA_NUM_THREADS`` threads (all cores by default): where several
+        workers share a machine, give each its share (``LocalCluster(...,
+        env={"NUMBA_NUM_THREADS": "4"})``), or they oversubscribe the cores.
     swap_dir : str, optional
         Directory of each part's swap files (default the system temp directory).
     pass_bytes : int or str, optional
