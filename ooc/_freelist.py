@@ -38,13 +38,17 @@ class FreeList:
         self._insert(self.capacity, extra)
         self.capacity += extra
 
-    def allocate(self, nbytes: int) -> list[Extent] | None:
+    def allocate(self, nbytes: int, align: int = 1) -> list[Extent] | None:
         """Reserve ``nbytes``: the first chunk big enough, else pieces of several gaps.
 
         Parameters
         ----------
         nbytes : int
             Bytes to store.
+        align : int
+            Preferred alignment of the offset: the first chunk that holds ``nbytes``
+            from an aligned offset is used (the bytes before that offset stay free).
+            When none does, the block is placed as with ``align=1``.
 
         Returns
         -------
@@ -56,6 +60,18 @@ class FreeList:
             return []
         if nbytes > self.free_bytes:
             return None
+        if align > 1:
+            for i, (offset, length) in enumerate(zip(self._offsets, self._lengths,
+                                                     strict=True)):
+                skip = -offset % align
+                if length - skip >= nbytes:
+                    if skip:  # keep the unaligned head as a gap of its own
+                        self._offsets.insert(i, offset)
+                        self._lengths.insert(i, skip)
+                        self._offsets[i + 1] += skip
+                        self._lengths[i + 1] -= skip
+                        i += 1
+                    return [self._take(i, nbytes)]
         for i, length in enumerate(self._lengths):
             if length >= nbytes:
                 return [self._take(i, nbytes)]

@@ -5,17 +5,22 @@ faulted in (and, in a memory cgroup at its limit, memory reclaimed first), and g
 keeps freed multi-MiB buffers in per-thread arenas, so the process grows past the budget
 when I/O threads allocate and the main thread frees. The manager therefore keeps evicted
 buffers here, counted inside its memory budget, and hands them to the next load of the
-same size. Buffers are raw ``uint8`` arrays; blocks are views of them.
+same size. Buffers are raw ``uint8`` arrays of ``ALIGN`` bytes more than the block;
+blocks are views of them that start on an ``ALIGN`` boundary, so that the swap can move
+them with direct I/O (``O_DIRECT`` needs page-aligned memory).
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["POOL_MIN_BYTES", "BufferPool", "shaped"]
+__all__ = ["ALIGN", "POOL_MIN_BYTES", "BufferPool", "is_buffer_of", "shaped"]
 
 _U8 = np.dtype(np.uint8)
 
+
+ALIGN = 4096
+"""Alignment of pooled block buffers, and of direct-I/O swap offsets (a page)."""
 
 POOL_MIN_BYTES = 128 << 10
 """Blocks smaller than this get plain arrays: malloc serves them well, and a separate
@@ -24,13 +29,23 @@ buffer object would add about 100 bytes of bookkeeping per block."""
 
 def shaped(raw: np.ndarray | None, nbytes: int, shape: tuple[int, ...],
            dtype: np.dtype) -> np.ndarray:
-    """A block array over ``raw``, or over a new buffer of ``nbytes`` bytes when None
-    (a plain array for blocks below :data:`POOL_MIN_BYTES`, which are not pooled)."""
+    """A block array over ``raw``, or over a new buffer for ``nbytes`` bytes when None
+    (a plain array for blocks below :data:`POOL_MIN_BYTES`, which are not pooled).
+
+    The array starts at the first :data:`ALIGN` boundary inside the buffer.
+    """
     if raw is None:
         if nbytes < POOL_MIN_BYTES:
             return np.empty(shape, dtype)
-        raw = np.empty(nbytes, _U8)
-    return raw.view(dtype).reshape(shape)
+        raw = np.empty(nbytes + ALIGN, _U8)
+    start = -raw.__array_interface__["data"][0] % ALIGN
+    return raw[start:start + nbytes].view(dtype).reshape(shape)
+
+
+def is_buffer_of(raw: object, nbytes: int) -> bool:
+    """Whether ``raw`` is a buffer that :func:`shaped` makes for a block of ``nbytes``."""
+    return (isinstance(raw, np.ndarray) and raw.base is None and raw.dtype == _U8
+            and raw.ndim == 1 and raw.nbytes == nbytes + ALIGN and nbytes >= POOL_MIN_BYTES)
 
 
 class BufferPool:
@@ -42,16 +57,17 @@ class BufferPool:
         self._free: dict[int, list[np.ndarray]] = {}
 
     def take(self, nbytes: int) -> np.ndarray | None:
-        """A buffer of exactly ``nbytes``, or None."""
+        """A buffer for a block of exactly ``nbytes``, or None."""
         bufs = self._free.get(nbytes)
         return bufs.pop() if bufs else None
 
     def put(self, raw: np.ndarray) -> None:
-        """Keep ``raw`` for reuse."""
-        self._free.setdefault(raw.nbytes, []).append(raw)
+        """Keep ``raw`` (made by :func:`shaped`) for reuse."""
+        self._free.setdefault(raw.nbytes - ALIGN, []).append(raw)
 
     def drop(self, nbytes: int) -> int:
-        """Release buffers until at least ``nbytes`` are gone; returns the bytes released."""
+        """Release buffers until at least ``nbytes`` (block bytes) are gone; returns the
+        block bytes released."""
         gone = 0
         for size in sorted(self._free, reverse=True):
             bufs = self._free[size]

@@ -30,7 +30,7 @@ from ._block import ABSENT, FREED, LOADING, RESIDENT, WRITING, ZEROS, Block, Fil
 from ._errors import OOCError, OutOfMemoryBudget, SwapFullError
 from ._handles import AdhereTo, ManagedPtr, adhere_to, ingredients
 from ._malloc import tune_allocator
-from ._pool import BufferPool, shaped
+from ._pool import BufferPool, is_buffer_of, shaped
 from ._stats import Counters, TraceRecorder
 from .config import parse_size
 from .prefetch import CyclicStrategy, IOPool, PreemptiveBudget
@@ -78,6 +78,10 @@ class MemoryManager:
     swap : FileSwap, optional
         Swap storage to use instead of a new :class:`ooc.swap.FileSwap` (for instance a
         subclass that injects latency in benchmarks); closed with the manager.
+    direct_io : bool
+        Move blocks of 128 KiB and more between memory and swap with direct I/O where
+        the file system supports it (no copy through the page cache, which leaves the
+        CPU to the computation); ``False`` sends all swap I/O through the page cache.
     """
 
     def __init__(self, limit: int | str, swap_dir: str | None = None,
@@ -85,7 +89,8 @@ class MemoryManager:
                  io_threads: int = 2, swap_policy: SwapPolicy = "fail",
                  overcommit: str = "raise", *, swap_size: int | str | None = None,
                  clock: Callable[[], float] = time.perf_counter, executor: Any = None,
-                 trace: bool = True, swap: FileSwap | None = None) -> None:
+                 trace: bool = True, swap: FileSwap | None = None,
+                 direct_io: bool = True) -> None:
         self.limit = parse_size(limit, "limit")
         if self.limit <= 0:
             raise ValueError("limit must be > 0 bytes")
@@ -105,6 +110,7 @@ class MemoryManager:
             None if swap_limit is None else parse_size(swap_limit, "swap_limit"),
             None if swap_size is None else parse_size(swap_size, "swap_size"),
             swap_policy,
+            bool(direct_io),
         )
         self._lock = threading.Lock()
         self._cond = threading.Condition(self._lock)
@@ -128,6 +134,25 @@ class MemoryManager:
         self.closed = False
 
     # -- public ------------------------------------------------------------------------------
+    @property
+    def preemptive_fraction(self) -> float:
+        """Share of the budget that blocks loaded ahead of use may hold (0 switches
+        preemptive loading off). Settable; blocks already loaded ahead stay resident."""
+        return self._pre.fraction
+
+    @preemptive_fraction.setter
+    def preemptive_fraction(self, fraction: float) -> None:
+        budget = PreemptiveBudget(self.limit, fraction)  # validates before any change
+        with self._lock:
+            budget.hits_since_miss = self._pre.hits_since_miss
+            self._pre = budget
+
+    @property
+    def direct_io(self) -> bool:
+        """Whether large blocks move to and from swap with direct I/O (False until the
+        swap file exists, and where the file system refuses direct I/O)."""
+        return self._swap is not None and self._swap.direct_io
+
     def stats(self) -> dict[str, Any]:
         """Counters of this manager.
 
@@ -380,15 +405,16 @@ class MemoryManager:
         if b.preemptive:
             self._unmark_preemptive(b)
             self._c.preemptive_hits += 1
-            self._pre.on_hit()
+            follow = self._pre.on_hit()
             self._ring.access(b)
-            self._pump()
+            if follow:
+                self._pump()
         else:
             self._ring.access(b)
 
     def _pin_slow(self, b: Block, const: bool, discard: bool = False) -> np.ndarray:
         c = self._c
-        counted = False
+        counted = follow = False
         with self._lock:
             while True:
                 st = b.state
@@ -429,6 +455,7 @@ class MemoryManager:
                     counted = True
                     c.misses += 1
                     in_order = b is self._ring.active.next
+                    follow = in_order
                     decay = self._pre.on_miss(self.limit, c.swapped_bytes,
                                               c.preemptive_bytes, n, in_order)
                     if decay:
@@ -442,7 +469,11 @@ class MemoryManager:
                     self._ring.access(b)
                 b.state = LOADING
                 c.pending_in_bytes += n
-                self._pump()  # start loading the blocks predicted next while we read
+                if follow:
+                    # The stream follows the ring: load the blocks predicted next while
+                    # we read. After a jump the prediction has just failed; loading
+                    # ahead of it would mostly read blocks that random access never uses.
+                    self._pump()
                 break
         t0 = self._clock()
         try:
@@ -511,7 +542,7 @@ class MemoryManager:
     def _unreserve(self, n: int, raw: np.ndarray | None = None) -> None:
         c = self._c
         c.resident_bytes -= n
-        if raw is not None:
+        if is_buffer_of(raw, n):
             self._pool.put(raw)
             c.pooled_bytes += n
         if self._waiters:
@@ -543,8 +574,8 @@ class MemoryManager:
         c.resident_bytes -= b.nbytes
         raw = data.base if data is not None else None
         # References: ``data`` here and the argument; ``raw`` here, data.base, argument.
-        if isinstance(raw, np.ndarray) and raw.base is None and raw.dtype == np.uint8 \
-                and sys.getrefcount(data) == 2 and sys.getrefcount(raw) == 3:
+        if is_buffer_of(raw, b.nbytes) and sys.getrefcount(data) == 2 \
+                and sys.getrefcount(raw) == 3:
             del data
             self._pool.put(raw)
             c.pooled_bytes += b.nbytes
@@ -650,8 +681,9 @@ class MemoryManager:
 
     def _get_swap(self) -> FileSwap:
         if self._swap is None:
-            d, limit, size, policy = self._swap_args
-            self._swap = FileSwap(d, limit, size, policy, reclaim=self._reclaim)
+            d, limit, size, policy, direct = self._swap_args
+            self._swap = FileSwap(d, limit, size, policy, reclaim=self._reclaim,
+                                  direct_io=direct)
         return self._swap
 
     def _reclaim(self, nbytes: int) -> int:

@@ -210,9 +210,16 @@ class PreemptiveBudget:
         free = max(0, self.limit - preemptive_bytes)
         return max(1, 2 * free, 2 * nbytes - free)
 
-    def on_hit(self) -> None:
-        """Register an access to a block that was loaded ahead of use."""
+    def on_hit(self) -> bool:
+        """Register an access to a block that was loaded ahead of use; returns whether to
+        load further ahead.
+
+        Only a stream that has followed the ring for two accesses since its last jump
+        loads further: under random access a hit is luck (a block loaded ahead happened
+        to be drawn), and loading more after it would mostly read blocks never used.
+        """
         self.hits_since_miss += 1
+        return self.hits_since_miss >= 2
 
 
 class IOPool:
