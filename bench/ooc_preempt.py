@@ -4,20 +4,27 @@ Run inside a memory cgroup of budget + 128 MiB, as root::
 
     ../shared/tools/memcap 1152M python bench/ooc_preempt.py --size 4GiB --budget 1GiB
 
-For each setting (``preemptive_fraction`` 0 = off, then ``--fraction`` = on) a fresh
-manager fills a :class:`ooc.ManagedArray` of ``--size`` (so it lives in the swap file),
-and then, page cache dropped before each:
+One manager fills a :class:`ooc.ManagedArray` of ``--size`` (so it lives in the swap
+file); then its ``preemptive_fraction`` is switched between 0 (off) and ``--fraction``
+(on) phase by phase, the two settings alternating in order (off, on, on, off, ...) over
+``--reps`` rounds, the page cache dropped before every phase. The disk of a shared
+virtual machine changes speed from one minute to the next by up to 3x, so a
+comparison is only fair between phases run back to back on the same swap file; the
+summary gives the median over the rounds of each round's ratio. Phases:
 
 1. ``--passes`` sequential const scans summing every block;
 2. one sequential scan with a compute kernel per block calibrated to take about as long
-   as reading a block did in the off run's scans; the share of I/O time hidden is
-   ``(T_off - T_on) / (T_off - T_compute)``, ``T_compute`` being the kernel alone on a
-   resident block, as many times;
-3. random access: ``n_blocks`` const pins of blocks drawn at random (same sequence for
-   both settings), summing each (last, since it teaches the ring a random order).
+   as reading a block did in a first (off) scan; the share of I/O time hidden is
+   ``(T_off - T_on) / (T_off - T_compute)``, ``T_compute`` being the kernel alone on
+   resident blocks, as many times, measured in the same round (cycling over 32 blocks,
+   so that each call, as in the scan, starts on data that is not in the cache);
+3. after all rounds of 1 and 2, rounds of random access: ``n_blocks`` const pins of
+   blocks drawn at random, summing each (a new random sequence for every phase, so the
+   ring never knows the order in advance).
 
-Figures: wall times and their ratio, ``misses`` (demand swap-in requests),
+Figures: wall times and their ratios, ``misses`` (demand swap-in requests),
 ``preemptive_hits`` and hits/misses. Also in ``bench/out/ooc_preempt.json``.
+``--buffered`` runs the swap through the page cache instead of direct I/O.
 """
 
 from __future__ import annotations
@@ -71,67 +78,109 @@ def _phase(m, name: str, body) -> dict:
     return out
 
 
-def run_setting(a, fraction: float, order: np.ndarray, reps: int | None,
-                io_per_block: float | None) -> dict:
+def _scans(arr, passes: int):
+    def body() -> None:
+        for _ in range(passes):
+            for _, _, x in arr.iter_blocks(const=True):
+                x.sum()
+    return body
+
+
+def _compute_scan(arr, scratch: np.ndarray, reps: int):
+    def body() -> None:
+        for _, _, x in arr.iter_blocks(const=True):
+            _kernel(x, scratch, reps)
+    return body
+
+
+def _random_access(arr, order: np.ndarray):
+    def body() -> None:
+        for i in order:
+            with ooc.adhere_to(arr.block(int(i)), const=True) as x:
+                x.sum()
+    return body
+
+
+def _compute_alone(m, arr, scratch: np.ndarray, reps: int, tail: int = 32) -> float:
+    """The kernel on resident blocks, as many times as the array has blocks.
+
+    It cycles over the last ``tail`` blocks (resident after a sequential scan; 128 MiB of
+    4 MiB blocks, far more than the L3 cache), so that, as in a scan, every call starts
+    on a block that is not in the cache. The cycle ends on the last block, which leaves
+    the ring's prediction (block 0 next) as the scan left it.
+    """
+    n = arr.n_blocks
+    tail = min(tail, n)
+    m.preemptive_fraction = 0.0
+    before = m.stats()["swap_ins"]
+    with Timer() as t:
+        for j in range(n):
+            with ooc.adhere_to(arr.block(n - 1 - (n - 1 - j) % tail), const=True) as x:
+                _kernel(x, scratch, reps)
+    loads = m.stats()["swap_ins"] - before
+    if loads:
+        print(f"WARNING: the compute-alone pass loaded {loads} blocks", flush=True)
+    return t.s
+
+
+def run(a) -> dict:
+    """Fill the array, calibrate, then alternate off/on phases; returns all figures."""
     rows = a.size // (COLS * 8)
     br = a.block // (COLS * 8)
-    m = ooc.MemoryManager(a.budget, swap_dir=a.data, preemptive_fraction=fraction,
-                          io_threads=a.io_threads, trace=False)
+    m = ooc.MemoryManager(a.budget, swap_dir=a.data, preemptive_fraction=0.0,
+                          io_threads=a.io_threads, trace=False, direct_io=not a.buffered)
     arr = ooc.ManagedArray((rows, COLS), np.float64, block_rows=br, manager=m)
-    label = f"preemptive_fraction={fraction}"
     with Timer() as t:
         for lo, _, x in arr.iter_blocks(const=False):
             x[...] = np.arange(lo * COLS, lo * COLS + x.size, dtype=np.float64).reshape(x.shape)
     settle(m, arr, a.budget)
-    print(f"[{label}] filled {a.size / MiB:.0f} MiB in {t.s:.1f} s", flush=True)
-    out: dict = {"fraction": fraction}
-
-    def scans() -> None:
-        for _ in range(a.passes):
-            for _, _, x in arr.iter_blocks(const=True):
-                x.sum()
-
-    def random_access() -> None:
-        for i in order:
-            with ooc.adhere_to(arr.block(int(i)), const=True) as x:
-                x.sum()
-
-    out["seq"] = _phase(m, f"[{label}] {a.passes} sequential scans", scans)
-    if reps is None:  # calibrate on this (off) run: kernel time per block ~ I/O per block
-        io_per_block = out["seq"]["wall_s"] / (a.passes * arr.n_blocks)
-        reps = _calibrate(arr, io_per_block)
-        out["io_per_block_s"] = io_per_block
-        out["kernel_reps"] = reps
+    print(f"filled {a.size / MiB:.0f} MiB in {t.s:.1f} s; direct I/O {m.direct_io}", flush=True)
+    settings = {"off": 0.0, "on": a.fraction}
+    m.preemptive_fraction = 0.0
+    first = _phase(m, "[off] calibration scan", _scans(arr, 1))
+    io_per_block = first["wall_s"] / arr.n_blocks
     scratch = np.empty((br, COLS), np.float64)
-
-    def compute_scan() -> None:
-        for _, _, x in arr.iter_blocks(const=True):
-            _kernel(x, scratch, reps)
-
-    out["compute"] = _phase(m, f"[{label}] scan with compute ~ I/O per block", compute_scan)
-    with ooc.adhere_to(arr.block(0), const=True) as x, Timer() as t:
-        for _ in range(arr.n_blocks):
-            _kernel(x, scratch, reps)
-    out["compute_only_s"] = t.s
-    result(f"[{label}] the compute kernel alone on a resident block", wall_s=t.s)
-    # Random access last: it teaches the ring a random order, which the next
-    # sequential pass would first have to unlearn.
-    out["random"] = _phase(m, f"[{label}] random access, {len(order)} pins", random_access)
-    out["reps"] = reps
+    reps = _calibrate(m, arr, scratch, io_per_block)
+    rng = np.random.default_rng(7)
+    rounds = []
+    for r in range(a.reps):
+        order = ("off", "on") if r % 2 == 0 else ("on", "off")
+        out: dict = {}
+        for kind, body in (("seq", lambda: _scans(arr, a.passes)),
+                           ("compute", lambda: _compute_scan(arr, scratch, reps))):
+            for name in order:
+                m.preemptive_fraction = settings[name]
+                out[f"{kind}_{name}"] = _phase(m, f"[round {r} {name}] {kind}", body())
+        out["compute_only_s"] = _compute_alone(m, arr, scratch, reps)
+        result(f"[round {r}] the compute kernel alone on a resident block",
+               wall_s=out["compute_only_s"])
+        rounds.append(out)
+    # Random access last: it teaches the ring a random order, which a sequential phase
+    # after it would first have to unlearn.
+    for r, out in enumerate(rounds):
+        for name in ("off", "on") if r % 2 == 0 else ("on", "off"):
+            m.preemptive_fraction = settings[name]
+            sequence = rng.integers(0, arr.n_blocks, arr.n_blocks)
+            out[f"random_{name}"] = _phase(m, f"[round {r} {name}] random access",
+                                           _random_access(arr, sequence))
     m.close()
-    return out
+    return {"io_per_block_s": io_per_block, "kernel_reps": reps, "rounds": rounds,
+            "direct_io": not a.buffered}
 
 
-def _calibrate(arr, io_per_block: float) -> int:
-    scratch = np.empty(arr.block(0).shape, np.float64)
-    with ooc.adhere_to(arr.block(0), const=True) as x:
-        _kernel(x, scratch, 3)
-        with Timer() as t:
-            _kernel(x, scratch, 20)
-    per_rep = t.s / 20
-    reps = max(1, round(io_per_block / per_rep))
-    print(f"calibration: I/O {io_per_block * 1e3:.2f} ms per block, kernel pass "
-          f"{per_rep * 1e3:.2f} ms -> {reps} passes per block", flush=True)
+def _calibrate(m, arr, scratch: np.ndarray, io_per_block: float) -> int:
+    # Kernel time per block is about a + b * reps (a: the first pass, from memory);
+    # two timings of the cache-cold cycle fix a and b.
+    n = arr.n_blocks
+    low, high = 2, 6
+    t_low = _compute_alone(m, arr, scratch, low) / n
+    t_high = _compute_alone(m, arr, scratch, high) / n
+    per_rep = max(1e-6, (t_high - t_low) / (high - low))
+    first = max(0.0, t_low - low * per_rep)
+    reps = max(1, round((io_per_block - first) / per_rep))
+    print(f"calibration: I/O {io_per_block * 1e3:.2f} ms per block, kernel "
+          f"{first * 1e3:.2f} + {per_rep * 1e3:.2f} ms per pass -> {reps} passes per block",
+          flush=True)
     return reps
 
 
@@ -146,44 +195,59 @@ def main() -> None:
     p.add_argument("--budget", default="1GiB")
     p.add_argument("--block", default="4MiB")
     p.add_argument("--passes", type=int, default=3)
+    p.add_argument("--reps", type=int, default=3, help="rounds of off/on phases")
     p.add_argument("--fraction", type=float, default=0.1)
     p.add_argument("--io-threads", type=int, default=2)
+    p.add_argument("--buffered", action="store_true", help="swap through the page cache")
     p.add_argument("--data", default=str(DATA))
     a = p.parse_args()
     a.size, a.budget, a.block = size_arg(a.size), size_arg(a.budget), size_arg(a.block)
     Path(a.data).mkdir(parents=True, exist_ok=True)
     require_cgroup(a.budget)
     base = proc_status()
-    n_blocks = arr_blocks(a)
-    order = np.random.default_rng(7).integers(0, n_blocks, n_blocks)
-    off = run_setting(a, 0.0, order, None, None)
-    on = run_setting(a, a.fraction, order, off["reps"], off["io_per_block_s"])
+    res = run(a)
     mem = memory_line(base)
-    res = {"args": vars(a), "off": off, "on": on, "mem": mem, "base": base}
-    save_json("ooc_preempt", res)
+    save_json("ooc_preempt", {"args": vars(a), **res, "mem": mem, "base": base})
 
-    so, sn = off["seq"], on["seq"]
-    print("\nsummary (on = preemptive_fraction "
-          f"{a.fraction}, off = 0; same run, same data size):")
-    print(f"  sequential x{a.passes}: wall off {so['wall_s']:.2f} s / on {sn['wall_s']:.2f} s "
-          f"= {so['wall_s'] / sn['wall_s']:.2f}x (target >= 1.2x)")
-    print(f"    hits/misses on: {sn['preemptive_hits']}/{sn['misses']} = "
-          f"{sn['hits_per_miss']:.1f} (target >= 40)")
-    print(f"    demand swap-in requests (misses) off {so['misses']} / on {sn['misses']} = "
-          f"{so['misses'] / max(1, sn['misses']):.1f}x fewer (target >= 10x)")
-    ro, rn = off["random"], on["random"]
-    print(f"  random: wall off {ro['wall_s']:.2f} s / on {rn['wall_s']:.2f} s: on is "
-          f"{rn['wall_s'] / ro['wall_s'] - 1:+.1%} (target <= +5 %); bytes read off "
-          f"{ro['bytes_read'] / MiB:.0f} MiB / on {rn['bytes_read'] / MiB:.0f} MiB")
-    co, cn = off["compute"]["wall_s"], on["compute"]["wall_s"]
-    tc = 0.5 * (off["compute_only_s"] + on["compute_only_s"])
-    hidden = (co - cn) / max(1e-9, co - tc)
-    print(f"  compute ~ I/O ({off['reps']} kernel passes per block): off {co:.2f} s, on "
-          f"{cn:.2f} s, compute alone {tc:.2f} s -> {hidden:.0%} of the I/O time hidden "
+    rounds = res["rounds"]
+
+    def wall(kind: str, name: str) -> np.ndarray:
+        return np.array([r[f"{kind}_{name}"]["wall_s"] for r in rounds])
+
+    def listing(values: np.ndarray, fmt: str = "{:.2f}") -> str:
+        return ", ".join(fmt.format(v) for v in values)
+
+    print(f"\nsummary: on = preemptive_fraction {a.fraction}, off = 0, same manager and "
+          f"swap file, {len(rounds)} rounds, direct I/O {res['direct_io']}")
+    so, sn = wall("seq", "off"), wall("seq", "on")
+    ratio = so / sn
+    print(f"  sequential x{a.passes}: off {listing(so)} s / on {listing(sn)} s -> ratios "
+          f"{listing(ratio)}, median {np.median(ratio):.2f}x (target >= 1.2x)")
+    hits = sum(r["seq_on"]["preemptive_hits"] for r in rounds)
+    misses_on = sum(r["seq_on"]["misses"] for r in rounds)
+    misses_off = sum(r["seq_off"]["misses"] for r in rounds)
+    waits = sum(r["seq_on"]["preemptive_waits"] for r in rounds)
+    print(f"    hits/misses on: {hits}/{misses_on} = {hits / max(1, misses_on):.1f} "
+          f"(target >= 40); main thread waited for a load in flight at {waits} hits")
+    print(f"    demand swap-in requests (misses) off {misses_off} / on {misses_on} = "
+          f"{misses_off / max(1, misses_on):.1f}x fewer (target >= 10x)")
+    ro, rn = wall("random", "off"), wall("random", "on")
+    slow = rn / ro - 1
+    read_off = sum(r["random_off"]["bytes_read"] for r in rounds) / MiB
+    read_on = sum(r["random_on"]["bytes_read"] for r in rounds) / MiB
+    print(f"  random: off {listing(ro)} s / on {listing(rn)} s -> on is "
+          f"{listing(slow * 100, '{:+.1f}')} %, median {np.median(slow):+.1%} "
+          f"(target <= +5 %); bytes read off {read_off:.0f} MiB / on {read_on:.0f} MiB")
+    co, cn = wall("compute", "off"), wall("compute", "on")
+    tc = np.array([r["compute_only_s"] for r in rounds])
+    hidden = (co - cn) / np.maximum(1e-9, co - tc)
+    print(f"  compute ~ I/O ({res['kernel_reps']} kernel passes per block): off {listing(co)} s,"
+          f" on {listing(cn)} s, compute alone {listing(tc)} s -> hidden "
+          f"{listing(hidden * 100, '{:.0f}')} %, median {np.median(hidden):.0%} "
           "(target >= 50 %)")
-    io = off["io_per_block_s"]
-    print(f"    balance check: compute alone {tc / arr_blocks(a) * 1e3:.2f} ms per block against "
-          f"I/O {io * 1e3:.2f} ms per block measured in the off scans")
+    n_blocks = arr_blocks(a)
+    print(f"    balance check: compute alone {np.median(tc) / n_blocks * 1e3:.2f} ms per block "
+          f"against I/O {res['io_per_block_s'] * 1e3:.2f} ms per block in the calibration scan")
 
 
 if __name__ == "__main__":
