@@ -381,10 +381,8 @@ def row_work(
 
     Parameters
     ----------
-    coord : numpy.ndarray
-        Particle coordinate along axis 0 of the grid, shape (n,), length units.
-    reach : numpy.ndarray
-        Support reach of each particle (see :func:`support_reach`), shape (n,).
+    coord, reach
+        As for :func:`slab_ranges`.
     origin : float
         Lower edge of the grid along axis 0.
     cell_sizes : numpy.ndarray

@@ -474,6 +474,20 @@ def _run_parts(
         raise
 
 
+def _part_options(
+    box: Any, shape: Any, method: str, kernel: str, periodic: bool, axis: int | None
+) -> dict[str, Any]:
+    # The Gridder arguments shared by every part (plain, picklable values).
+    return {
+        "box": np.asarray(box, dtype=np.float64).tolist(),
+        "shape": shape,
+        "method": method,
+        "kernel": kernel,
+        "periodic": bool(periodic),
+        "projection_axis": None if axis is None else int(axis),
+    }
+
+
 def _parts_to_zarr(
     positions: Any,
     smoothing_lengths: Any,
@@ -634,14 +648,7 @@ def grid_to_zarr(
     FileExistsError
         When ``path`` exists and ``overwrite`` is false.
     """
-    options = {
-        "box": np.asarray(box, dtype=np.float64).tolist(),
-        "shape": shape,
-        "method": method,
-        "kernel": kernel,
-        "periodic": bool(periodic),
-        "projection_axis": None,
-    }
+    options = _part_options(box, shape, method, kernel, periodic, None)
     return _parts_to_zarr(
         positions, smoothing_lengths, amounts, path, options=options, parts=parts,
         worker_budget=worker_budget, swap_dir=swap_dir, pass_bytes=pass_bytes,
@@ -687,14 +694,7 @@ def project_to_zarr(
     pathlib.Path
         ``path``: amount per unit area over the two remaining axes in increasing order.
     """
-    options = {
-        "box": np.asarray(box, dtype=np.float64).tolist(),
-        "shape": shape,
-        "method": method,
-        "kernel": kernel,
-        "periodic": bool(periodic),
-        "projection_axis": int(axis),
-    }
+    options = _part_options(box, shape, method, kernel, periodic, axis)
     return _parts_to_zarr(
         positions, smoothing_lengths, amounts, path, options=options, parts=parts,
         worker_budget=worker_budget, swap_dir=swap_dir, pass_bytes=pass_bytes,

@@ -88,18 +88,10 @@ def create_partial_store(
     ----------
     path : str or os.PathLike
         Destination directory of the finished store.
-    shape : tuple of int
-        Grid shape.
-    dtype : numpy dtype
-        Grid dtype.
-    chunks : tuple of int, optional
-        Zarr chunk shape; :func:`default_chunks` when omitted.
-    attributes : dict, optional
-        JSON attributes stored with the array.
+    shape, dtype, chunks, attributes, compression_level
+        As for :class:`ZarrGridWriter`.
     overwrite : bool
         Whether an existing store at ``path`` may be replaced by :func:`finish_store`.
-    compression_level : int
-        Zstandard level (1 is fast; grids compress mostly through their empty cells).
 
     Returns
     -------
