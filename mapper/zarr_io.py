@@ -113,15 +113,19 @@ def create_partial_store(
     dtype = np.dtype(dtype)
     temporary = path.with_name(f".{path.name}{_PARTIAL_TAG}{uuid.uuid4().hex[:12]}")
     path.parent.mkdir(parents=True, exist_ok=True)
-    zarr.create_array(
-        store=str(temporary),
-        shape=shape,
-        chunks=chunks or default_chunks(shape, dtype.itemsize),
-        dtype=dtype,
-        compressors=zarr.codecs.ZstdCodec(level=compression_level),
-        fill_value=0,
-        attributes={**(attributes or {}), COMPLETE_ATTRIBUTE: False},
-    )
+    try:
+        zarr.create_array(
+            store=str(temporary),
+            shape=shape,
+            chunks=chunks or default_chunks(shape, dtype.itemsize),
+            dtype=dtype,
+            compressors=zarr.codecs.ZstdCodec(level=compression_level),
+            fill_value=0,
+            attributes={**(attributes or {}), COMPLETE_ATTRIBUTE: False},
+        )
+    except BaseException:
+        shutil.rmtree(temporary, ignore_errors=True)
+        raise
     return temporary
 
 

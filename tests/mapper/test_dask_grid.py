@@ -7,6 +7,8 @@ gridder per row range written to zarr (``grid_to_zarr``/``project_to_zarr``).
 from __future__ import annotations
 
 import os
+import subprocess
+import sys
 from pathlib import Path
 
 import dask
@@ -255,3 +257,52 @@ def test_part_boundaries():
     assert distributed.balanced_part_rows(np.ones(40), 4, 2) == [(0, 20), (20, 40)]
     rows = distributed.balanced_part_rows(np.r_[np.full(4, 1e6), np.ones(36)], 4, 3)
     assert rows == [(0, 4), (4, 8), (8, 40)]  # every part keeps at least one chunk
+
+
+_INTERRUPTED_RUN = """
+import os, signal, sys, threading, time
+import numpy as np, dask.array as da
+from distributed import Client, LocalCluster
+from mapper import distributed
+
+def interrupt_when_started(folder):
+    # Ctrl-C as soon as the temporary store exists: the parts are being set to work.
+    while not any(name.startswith(".g.zarr.partial-") for name in os.listdir(folder)):
+        time.sleep(0.01)
+    os.kill(os.getpid(), signal.SIGINT)
+
+if __name__ == "__main__":
+    folder = sys.argv[1]
+    cluster = LocalCluster(n_workers=2, threads_per_worker=1, dashboard_address=None)
+    client = Client(cluster)
+    rng = np.random.default_rng(0)
+    pos = rng.uniform(0, 1, (1_000_000, 3))
+    threading.Thread(target=interrupt_when_started, args=(folder,), daemon=True).start()
+    try:
+        distributed.grid_to_zarr(
+            da.from_array(pos, chunks=(20_000, 3)), np.full(len(pos), 0.03), np.ones(len(pos)),
+            os.path.join(folder, "g.zarr"), box=((0, 1),) * 3, shape=128,
+            worker_budget="4MiB", balance=False,
+        )
+        print("finished")
+    except KeyboardInterrupt:
+        print("interrupted", sorted(os.listdir(folder)))
+    client.close()
+    cluster.close()
+"""
+
+
+def test_interrupted_client_leaves_no_store(tmp_path):
+    pytest.importorskip("distributed")
+    script = tmp_path / "run.py"
+    script.write_text(_INTERRUPTED_RUN)
+    folder = tmp_path / "out"
+    folder.mkdir()
+    root = Path(__file__).resolve().parents[2]
+    env = {**os.environ, "PYTHONPATH": str(root)}
+    done = subprocess.run(
+        [sys.executable, str(script), str(folder)], env=env, capture_output=True, text=True,
+        timeout=240,
+    )  # fmt: skip
+    assert "interrupted []" in done.stdout, done.stdout + done.stderr[-2000:]
+    assert list(folder.iterdir()) == []
