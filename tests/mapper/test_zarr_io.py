@@ -103,3 +103,38 @@ def test_writer_checks_slab_shape(tmp_path):
 def test_default_chunks_divide_slab_rows():
     chunks = default_chunks((1024, 1024, 1024), 8, rows=48)
     assert 48 % chunks[0] == 0 and chunks[1:] == (256, 256)
+
+
+def test_partial_store_written_in_whole_chunks_by_rows(tmp_path):
+    from mapper.zarr_io import (
+        abandon_store,
+        create_partial_store,
+        discard_store,
+        finish_store,
+        is_abandoned,
+        write_rows,
+    )
+
+    data = np.random.default_rng(2).uniform(size=(10, 3, 2))
+    temporary = create_partial_store(tmp_path / "g.zarr", data.shape, chunks=(4, 3, 2))
+    with pytest.raises(IncompleteStoreError):
+        open_grid(temporary)
+    write_rows(temporary, 4, data[4:8])
+    with pytest.raises(ValueError, match="whole zarr chunks"):
+        write_rows(temporary, 2, data[2:4])
+    with pytest.raises(ValueError, match="does not fit"):
+        write_rows(temporary, 8, data[:4])
+    write_rows(temporary, 8, data[8:])  # the last chunk may be short
+    write_rows(temporary, 0, data[:4])
+    path = finish_store(temporary, tmp_path / "g.zarr", attributes={"parts": [1, 2]})
+    assert np.array_equal(open_grid(path)[:], data)
+    assert open_grid(path).attrs["parts"] == [1, 2]
+    assert [p.name for p in tmp_path.iterdir()] == ["g.zarr"]
+    # An abandoned store refuses writers; discarding it leaves nothing.
+    temporary = create_partial_store(tmp_path / "h.zarr", data.shape, chunks=(4, 3, 2))
+    abandon_store(temporary)
+    assert is_abandoned(temporary)
+    with pytest.raises(FileNotFoundError, match="abandoned"):
+        write_rows(temporary, 0, data[:4])
+    discard_store(temporary)
+    assert [p.name for p in tmp_path.iterdir()] == ["g.zarr"]
