@@ -222,6 +222,7 @@ def _run_dask_parts(args: argparse.Namespace) -> dict:
         pass_bytes=args.pass_bytes,
     )  # fmt: skip
     grid_s = time.perf_counter() - start
+    client_peak = _peak_rss()  # client and scheduler, before the checks below
     worker_peaks = client.run(_peak_rss)
     client.close()
     cluster.close()
@@ -249,6 +250,7 @@ def _run_dask_parts(args: argparse.Namespace) -> dict:
         "thread(s) per worker",
         "parts": parts,
         "worker VmHWM MiB": sorted(round(v / MiB) for v in worker_peaks.values()),
+        "client VmHWM MiB": round(client_peak / MiB),
         "zarr": target,
     }
     if not args.zarr:
@@ -303,7 +305,7 @@ def main() -> None:
           f"{out['grid_s'] / pairs * 1e9:.2f} ns/pair")  # fmt: skip
     for key in (
         "zarr_s", "integral", "slab_rows", "result", "gridder", "memory split",
-        "worker VmHWM MiB",
+        "worker VmHWM MiB", "client VmHWM MiB",
     ):  # fmt: skip
         if key in out:
             print(f"{key} {out[key]}")
