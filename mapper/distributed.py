@@ -594,7 +594,8 @@ def grid_to_zarr(
         every part. The arrays travel to the workers as task graphs and are computed
         there, so they must be computable in any process (``da.from_zarr``, or
         ``da.from_delayed`` readers that open an HDF5 file themselves; not arrays
-        holding open file handles).
+        holding open file handles). Arrays over in-memory numpy data (``da.from_array``
+        of a numpy array, or plain numpy input) are copied whole to every part.
     smoothing_lengths : dask.array.Array or array_like
         Kernel support radii H, shape (N,) (rechunked to match ``positions``).
     amounts : dask.array.Array or array_like
