@@ -5,22 +5,32 @@ faulted in (and, in a memory cgroup at its limit, memory reclaimed first), and g
 keeps freed multi-MiB buffers in per-thread arenas, so the process grows past the budget
 when I/O threads allocate and the main thread frees. The manager therefore keeps evicted
 buffers here, counted inside its memory budget, and hands them to the next load of the
-same size. Buffers are raw ``uint8`` arrays of ``ALIGN`` bytes more than the block;
-blocks are views of them that start on an ``ALIGN`` boundary, so that the swap can move
-them with direct I/O (``O_DIRECT`` needs page-aligned memory).
+same size. Buffers are raw ``uint8`` arrays a little larger than the block; blocks are
+views of them that start on an ``ALIGN`` boundary, so that the swap can move them with
+direct I/O (``O_DIRECT`` needs page-aligned memory). Blocks whose size is a multiple of
+2 MiB start on a 2 MiB boundary instead: numpy asks for transparent huge pages on
+buffers of 4 MiB and more, and a buffer made only of huge pages reaches the disk in a
+few large requests (a virtio disk takes at most a few hundred memory segments per
+request, so 4 KiB pages cut a 4 MiB transfer into several; measured here: 3.5 against
+4.7 GB/s for direct reads of 4 MiB blocks). The padding before the aligned start is
+never touched, so it takes no memory.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["ALIGN", "POOL_MIN_BYTES", "BufferPool", "is_buffer_of", "shaped"]
+__all__ = ["ALIGN", "HUGE_PAGE", "POOL_MIN_BYTES", "BufferPool", "alignment", "is_buffer_of",
+           "shaped"]
 
 _U8 = np.dtype(np.uint8)
 
 
 ALIGN = 4096
 """Alignment of pooled block buffers, and of direct-I/O swap offsets (a page)."""
+
+HUGE_PAGE = 2 << 20
+"""Alignment of buffers for blocks whose size is a multiple of it."""
 
 POOL_MIN_BYTES = 128 << 10
 """Blocks smaller than this get plain arrays: malloc serves them well, and a separate
@@ -32,20 +42,28 @@ def shaped(raw: np.ndarray | None, nbytes: int, shape: tuple[int, ...],
     """A block array over ``raw``, or over a new buffer for ``nbytes`` bytes when None
     (a plain array for blocks below :data:`POOL_MIN_BYTES`, which are not pooled).
 
-    The array starts at the first :data:`ALIGN` boundary inside the buffer.
+    The array starts at the first :func:`alignment` boundary inside the buffer.
     """
+    align = alignment(nbytes)
     if raw is None:
         if nbytes < POOL_MIN_BYTES:
             return np.empty(shape, dtype)
-        raw = np.empty(nbytes + ALIGN, _U8)
-    start = -raw.__array_interface__["data"][0] % ALIGN
+        raw = np.empty(nbytes + align, _U8)
+    start = -raw.__array_interface__["data"][0] % align
     return raw[start:start + nbytes].view(dtype).reshape(shape)
+
+
+def alignment(nbytes: int) -> int:
+    """Where a pooled buffer for a block of ``nbytes`` starts: a 2 MiB boundary for
+    multiples of 2 MiB, else a page; it is also the buffer's padding in bytes."""
+    return HUGE_PAGE if nbytes % HUGE_PAGE == 0 else ALIGN
 
 
 def is_buffer_of(raw: object, nbytes: int) -> bool:
     """Whether ``raw`` is a buffer that :func:`shaped` makes for a block of ``nbytes``."""
     return (isinstance(raw, np.ndarray) and raw.base is None and raw.dtype == _U8
-            and raw.ndim == 1 and raw.nbytes == nbytes + ALIGN and nbytes >= POOL_MIN_BYTES)
+            and raw.ndim == 1 and nbytes >= POOL_MIN_BYTES
+            and raw.nbytes == nbytes + alignment(nbytes))
 
 
 class BufferPool:
@@ -61,9 +79,9 @@ class BufferPool:
         bufs = self._free.get(nbytes)
         return bufs.pop() if bufs else None
 
-    def put(self, raw: np.ndarray) -> None:
-        """Keep ``raw`` (made by :func:`shaped`) for reuse."""
-        self._free.setdefault(raw.nbytes - ALIGN, []).append(raw)
+    def put(self, raw: np.ndarray, nbytes: int) -> None:
+        """Keep ``raw``, made by :func:`shaped` for blocks of ``nbytes``, for reuse."""
+        self._free.setdefault(nbytes, []).append(raw)
 
     def drop(self, nbytes: int) -> int:
         """Release buffers until at least ``nbytes`` (block bytes) are gone; returns the

@@ -543,7 +543,7 @@ class MemoryManager:
         c = self._c
         c.resident_bytes -= n
         if is_buffer_of(raw, n):
-            self._pool.put(raw)
+            self._pool.put(raw, n)
             c.pooled_bytes += n
         if self._waiters:
             self._cond.notify_all()
@@ -577,7 +577,7 @@ class MemoryManager:
         if is_buffer_of(raw, b.nbytes) and sys.getrefcount(data) == 2 \
                 and sys.getrefcount(raw) == 3:
             del data
-            self._pool.put(raw)
+            self._pool.put(raw, b.nbytes)
             c.pooled_bytes += b.nbytes
 
     def _reserve(self, n: int) -> np.ndarray | None:

@@ -12,7 +12,7 @@ from hypothesis import strategies as st
 
 import ooc
 from ooc._freelist import FreeList
-from ooc._pool import ALIGN, shaped
+from ooc._pool import ALIGN, HUGE_PAGE, alignment, shaped
 from ooc.swap import DIRECT_MIN_BYTES, FileSwap
 
 KIB = 1024
@@ -36,7 +36,9 @@ def test_pooled_buffers_are_page_aligned():
         a = shaped(None, n, (n // 8,), np.dtype(np.float64)) if n % 8 == 0 else \
             shaped(None, n, (n,), np.dtype(np.uint8))
         assert a.__array_interface__["data"][0] % ALIGN == 0
-        assert a.nbytes == n and a.base.nbytes == n + ALIGN
+        assert a.nbytes == n and a.base.nbytes == n + alignment(n)
+        if n % HUGE_PAGE == 0:
+            assert a.__array_interface__["data"][0] % HUGE_PAGE == 0
 
 
 def test_aligned_first_fit_keeps_the_head_free():
