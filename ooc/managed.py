@@ -145,6 +145,7 @@ class MemoryManager:
         budget = PreemptiveBudget(self.limit, fraction)  # validates before any change
         with self._lock:
             budget.hits_since_miss = self._pre.hits_since_miss
+            budget.following = self._pre.following
             self._pre = budget
 
     @property
@@ -676,7 +677,7 @@ class MemoryManager:
                 self._io_error = error
             self._record()
             self._cond.notify_all()
-            if error is None:
+            if error is None and self._pre.following:
                 self._pump()
 
     def _get_swap(self) -> FileSwap:

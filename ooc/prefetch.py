@@ -165,7 +165,7 @@ class PreemptiveBudget:
         ``P^N`` with ``P = L_pre / (L_ram + L_swap)``, falls below this.
     """
 
-    __slots__ = ("fraction", "hits_since_miss", "limit", "significance")
+    __slots__ = ("following", "fraction", "hits_since_miss", "limit", "significance")
 
     def __init__(self, limit: int, fraction: float, significance: float = 0.01) -> None:
         if not 0.0 <= fraction < 1.0:
@@ -174,6 +174,11 @@ class PreemptiveBudget:
         self.fraction = fraction
         self.significance = significance
         self.hits_since_miss = 0
+        # Whether the latest accesses followed the ring: only then do completed writes
+        # (which free memory) resume loading ahead. Writes of blocks evicted for other
+        # reasons (new data filling the budget) would otherwise read back blocks that
+        # nobody is about to use, at every write.
+        self.following = False
 
     def room(self, preemptive_bytes: int, nbytes: int) -> bool:
         """Whether one more block of ``nbytes`` may be loaded ahead of use."""
@@ -196,6 +201,7 @@ class PreemptiveBudget:
         loading ahead can resume. Random access rarely follows the ring, so it keeps
         its budget and causes no extra I/O.
         """
+        self.following = in_order
         if in_order:
             self.hits_since_miss += 1
         n = self.hits_since_miss
@@ -219,7 +225,8 @@ class PreemptiveBudget:
         to be drawn), and loading more after it would mostly read blocks never used.
         """
         self.hits_since_miss += 1
-        return self.hits_since_miss >= 2
+        self.following = self.hits_since_miss >= 2
+        return self.following
 
 
 class IOPool:
