@@ -355,6 +355,10 @@ class Gridder:
         for start in range(0, records.shape[1], step):
             part = records[:, start : start + step]
             block = ooc.ManagedPtr(part.shape, np.float64, manager=self._manager)
+            # Buckets are filled chunk by chunk but drained slab by slab: the ring's
+            # order is not the order of use, and loading ahead along it would read
+            # back many blocks that are evicted again before their slab's turn.
+            block.readahead = False
             with ooc.adhere_to(block) as view:
                 view[:] = part
             bucket.blocks.append((block, part.shape[1]))

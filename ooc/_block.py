@@ -54,8 +54,8 @@ class Block:
     """State of one managed block; ring links belong to the cyclic strategy."""
 
     __slots__ = (
-        "data", "dirty", "dtype", "extents", "hot", "nbytes", "next", "okey", "origin", "pins",
-        "preemptive", "prev", "ro", "seg", "shape", "state",
+        "ahead", "data", "dirty", "dtype", "extents", "hot", "nbytes", "next", "okey", "origin",
+        "pins", "preemptive", "prev", "ro", "seg", "shape", "state",
     )  # fmt: skip
 
     def __init__(self, shape: tuple[int, ...], dtype: np.dtype, origin: Origin | None,
@@ -69,6 +69,7 @@ class Block:
         self.state = ABSENT
         self.dirty = False  # resident content differs from every stored copy
         self.preemptive = False  # loaded ahead of use and not touched yet
+        self.ahead = True  # may be loaded ahead of use, and its accesses steer read-ahead
         self.extents: list[tuple[int, int]] | None = None  # swap copy
         self.origin = origin
         self.okey = okey

@@ -85,6 +85,22 @@ class ManagedPtr:
         return self
 
     @property
+    def readahead(self) -> bool:
+        """Whether the manager may load this block ahead of use (default True).
+
+        Set it to False for blocks that are read in an order the ring cannot predict,
+        such as buckets filled in one order and drained in another: such a block is only
+        ever loaded on demand, and its misses neither start loading ahead nor count for
+        the decay of blocks loaded ahead.
+        """
+        return self._b.ahead  # type: ignore[union-attr]
+
+    @readahead.setter
+    def readahead(self, value: bool) -> None:
+        with self._lock:
+            self._b.ahead = bool(value)  # type: ignore[union-attr]
+
+    @property
     def shape(self) -> tuple[int, ...]:
         """Shape of the block."""
         return self._b.shape  # type: ignore[union-attr]

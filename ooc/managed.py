@@ -455,12 +455,13 @@ class MemoryManager:
                 if not counted:
                     counted = True
                     c.misses += 1
-                    in_order = b is self._ring.active.next
-                    follow = in_order
-                    decay = self._pre.on_miss(self.limit, c.swapped_bytes,
-                                              c.preemptive_bytes, n, in_order)
-                    if decay:
-                        self._decay(decay)
+                    if b.ahead:
+                        in_order = b is self._ring.active.next
+                        follow = in_order
+                        decay = self._pre.on_miss(self.limit, c.swapped_bytes,
+                                                  c.preemptive_bytes, n, in_order)
+                        if decay:
+                            self._decay(decay)
                     self._ring.access(b)
                 raw = self._reserve(n)
                 if b.state != ABSENT:  # someone else started loading it while we waited
@@ -730,7 +731,7 @@ class MemoryManager:
             return
         c = self._c
         for b in self._ring.ahead(_AHEAD_WALK):
-            if b.state != ABSENT or not _stored(b):
+            if b.state != ABSENT or not b.ahead or not _stored(b):
                 continue
             n = b.nbytes
             if not pre.room(c.preemptive_bytes, n):

@@ -192,3 +192,21 @@ def test_preemptive_fraction_is_settable(make_manager):
     with pytest.raises(ValueError, match="preemptive_fraction"):
         m.preemptive_fraction = 1.5
     assert m.preemptive_fraction == 0.2
+
+
+def test_blocks_without_readahead_are_only_loaded_on_demand(make_manager):
+    m = make_manager("1MiB", preemptive_fraction=0.5)
+    plain = [ooc.ManagedPtr((64 * KIB // 8,), np.float64, manager=m) for _ in range(32)]
+    for i, p in enumerate(plain):
+        with ooc.adhere_to(p) as a:
+            a[:] = i
+        p.readahead = False
+    assert not plain[0].readahead
+    for _ in range(2):
+        for i, p in enumerate(plain):
+            with ooc.adhere_to(p, const=True) as a:
+                assert (a == i).all()
+    s = m.stats()
+    assert s["preemptive_loads"] == 0 and s["misses"] > 0 and s["decays"] == 0
+    plain[0].readahead = True
+    assert plain[0].readahead
