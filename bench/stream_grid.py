@@ -219,7 +219,7 @@ def _run_dask_parts(args: argparse.Namespace) -> dict:
         columns["Coordinates"], columns["SmoothingLength"], columns["Masses"], target,
         box=BOX, shape=args.shape, method=args.method, periodic=True,
         worker_budget=worker_budget, swap_dir=args.swap_dir, overwrite=True,
-        pass_bytes=args.pass_bytes,
+        pass_bytes=args.pass_bytes, parts=args.parts,
     )  # fmt: skip
     grid_s = time.perf_counter() - start
     client_peak = _peak_rss()  # client and scheduler, before the checks below
@@ -289,6 +289,11 @@ def main() -> None:
     parser.add_argument("--swap-dir", default=None)
     parser.add_argument("--zarr", default=None)
     parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument(
+        "--parts", type=int, default=None,
+        help="dask-parts: row ranges (tasks); default one per worker; more parts let dask "
+        "even out parts of unequal cost, each part reading all particles",
+    )  # fmt: skip
     parser.add_argument("--chunk", type=int, default=1 << 20)
     parser.add_argument("--slab-fraction", type=float, default=1 / 16)
     args = parser.parse_args()
