@@ -5,8 +5,10 @@ and per-thread arenas and keeps what is freed there for reuse. An out-of-core ru
 and allocates tens-of-MB temporaries all the time, often in other threads than the ones
 that allocated them, so the process's resident memory grows far past the budget the
 manager keeps, until a memory cgroup or the OOM killer ends it. A fixed threshold of
-1 MiB makes every large buffer its own mapping, unmapped when freed; small objects are
-untouched. The manager's own block buffers are pooled (``ooc._pool``), so they do not pay
+64 KiB makes every buffer of that size and more its own mapping, unmapped when freed;
+small objects are untouched. (At 1 MiB, the streaming gridder's bucket slices of 64 KiB
+to 1 MiB fragmented the heap by 350 MiB on a 1024^3 grid under a 1.4 GiB budget.)
+The manager's own block buffers are pooled (``ooc._pool``), so they do not pay
 for the fresh mappings.
 
 Set ``SPHOOC_MALLOC_TUNING=0`` to leave the allocator alone.
@@ -23,13 +25,13 @@ __all__ = ["tune_allocator"]
 # mallopt parameters from glibc's malloc.h.
 _M_TRIM_THRESHOLD = -1
 _M_MMAP_THRESHOLD = -3
-_THRESHOLD_BYTES = 1 << 20
+_THRESHOLD_BYTES = 64 << 10
 
 _tuned: bool | None = None
 
 
 def tune_allocator() -> bool:
-    """Fix glibc's mmap and trim thresholds at 1 MiB, once per process.
+    """Fix glibc's mmap and trim thresholds at 64 KiB, once per process.
 
     Returns
     -------
