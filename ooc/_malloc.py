@@ -7,7 +7,8 @@ that allocated them, so the process's resident memory grows far past the budget 
 manager keeps, until a memory cgroup or the OOM killer ends it. A fixed threshold of
 64 KiB makes every buffer of that size and more its own mapping, unmapped when freed;
 small objects are untouched. (At 1 MiB, the streaming gridder's bucket slices of 64 KiB
-to 1 MiB fragmented the heap by 350 MiB on a 1024^3 grid under a 1.4 GiB budget.)
+to 1 MiB fragmented the heap enough that a 1024^3 grid under a 2 GiB budget was
+OOM-killed; see BENCHMARKS.md.)
 The manager's own block buffers are pooled (``ooc._pool``), so they do not pay
 for the fresh mappings.
 

@@ -11,8 +11,8 @@ direct I/O (``O_DIRECT`` needs page-aligned memory). Blocks whose size is a mult
 2 MiB start on a 2 MiB boundary instead: numpy asks for transparent huge pages on
 buffers of 4 MiB and more, and a buffer made only of huge pages reaches the disk in a
 few large requests (a virtio disk takes at most a few hundred memory segments per
-request, so 4 KiB pages cut a 4 MiB transfer into several; measured here: 3.5 against
-4.7 GB/s for direct reads of 4 MiB blocks). The padding before the aligned start is
+request, so 4 KiB pages cut a 4 MiB transfer into several; ``bench/ooc_direct_read.py``
+measures the difference). The padding before the aligned start is
 never touched, so it takes no memory.
 """
 
