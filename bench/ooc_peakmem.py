@@ -10,7 +10,9 @@ to every block in order, two threads adding 1 to random blocks, and a const scan
 thread samples RssAnon every 5 ms; at the end VmHWM is read. The target is peak
 ``RssAnon`` (and ``VmHWM``) <= budget x 1.05 + the interpreter baseline; memcap's line
 tells whether the OOM killer fired. The loop bodies allocate nothing themselves, so what
-is above the baseline is the manager's (block buffers and the allocator's keep).
+is above the baseline is the manager's (block buffers, the blocks' records, which
+``stats()["record_bytes"]`` bounds, and the allocator's keep). ``--block 16KiB`` measures
+small blocks.
 Also in ``bench/out/ooc_peakmem.json``.
 """
 
@@ -81,13 +83,15 @@ def main() -> None:
     res = {"args": vars(a), "base": base, "end": end, "after_close": after_close,
            "phases": phases, "peak_rss_anon": total.peak,
            "peak_resident_bytes": st["peak_resident_bytes"],
+           "record_bytes": st["record_bytes"],
            "malloc_env": {k: v for k, v in os.environ.items() if k.startswith("MALLOC_")}}
     save_json("ooc_peakmem", res)
     print(f"\nsummary (budget {budget_mib:.0f} MiB, target <= {1.05 * budget_mib:.0f} MiB "
           "above the interpreter):")
     print(f"  interpreter baseline: RssAnon {base['RssAnon'] / MiB:.1f} MiB, VmHWM "
           f"{base['VmHWM'] / MiB:.1f} MiB")
-    print(f"  manager peak_resident_bytes {st['peak_resident_bytes'] / MiB:.1f} MiB")
+    print(f"  manager peak_resident_bytes {st['peak_resident_bytes'] / MiB:.1f} MiB, "
+          f"record_bytes {st['record_bytes'] / MiB:.1f} MiB ({arr.n_blocks} blocks)")
     print(f"  peak RssAnon (sampled) {total.peak / MiB:.1f} MiB = baseline + "
           f"{peak_anon / MiB:.1f} MiB = {peak_anon / a.budget:.3f} x budget")
     print(f"  VmHWM {end['VmHWM'] / MiB:.1f} MiB = baseline + {hwm / MiB:.1f} MiB = "

@@ -5,10 +5,15 @@ faulted in (and, in a memory cgroup at its limit, memory reclaimed first), and g
 keeps freed multi-MiB buffers in per-thread arenas, so the process grows past the budget
 when I/O threads allocate and the main thread frees. The manager therefore keeps evicted
 buffers here, counted inside its memory budget, and hands them to the next load of the
-same size. Buffers are raw ``uint8`` arrays a little larger than the block; blocks are
-views of them that start on an ``ALIGN`` boundary, so that the swap can move them with
-direct I/O (``O_DIRECT`` needs page-aligned memory). Blocks whose size is a multiple of
-2 MiB start on a 2 MiB boundary instead: numpy asks for transparent huge pages on
+same size. Buffers are raw ``uint8`` arrays; from :data:`POOL_MIN_BYTES` on they are a little
+larger than the block, and blocks are views of them that start on an ``ALIGN`` boundary,
+so that the swap can move them with direct I/O (``O_DIRECT`` needs page-aligned memory).
+Smaller blocks are pooled too, in buffers of exactly their size (malloc's 16-byte
+alignment suits every dtype, and they never use direct I/O): freed to malloc, buffers
+of a few KiB stay in the heap or arena of the thread that allocated them, and with I/O
+threads loading and the main thread evicting, each arena grows to its own peak, which
+at 16 KiB blocks came to twice the budget (``bench/ooc_peakmem.py``). Blocks whose size
+is a multiple of 2 MiB start on a 2 MiB boundary instead: numpy asks for transparent huge pages on
 buffers of 4 MiB and more, and a buffer made only of huge pages reaches the disk in a
 few large requests (a virtio disk takes at most a few hundred memory segments per
 request, so 4 KiB pages cut a 4 MiB transfer into several; ``bench/ooc_direct_read.py``
@@ -33,37 +38,37 @@ HUGE_PAGE = 2 << 20
 """Alignment of buffers for blocks whose size is a multiple of it."""
 
 POOL_MIN_BYTES = 128 << 10
-"""Blocks smaller than this get plain arrays: malloc serves them well, and a separate
-buffer object would add about 100 bytes of bookkeeping per block."""
+"""Blocks from this size on get page-aligned, padded buffers (direct I/O); smaller ones
+unpadded buffers of their own size."""
 
 
 def shaped(raw: np.ndarray | None, nbytes: int, shape: tuple[int, ...],
            dtype: np.dtype) -> np.ndarray:
-    """A block array over ``raw``, or over a new buffer for ``nbytes`` bytes when None
-    (a plain array for blocks below :data:`POOL_MIN_BYTES`, which are not pooled).
+    """A block array over ``raw``, or over a new buffer for ``nbytes`` bytes when None.
 
-    The array starts at the first :func:`alignment` boundary inside the buffer.
+    The array starts at the first :func:`alignment` boundary inside the buffer (at its
+    start for blocks below :data:`POOL_MIN_BYTES`).
     """
     align = alignment(nbytes)
     if raw is None:
-        if nbytes < POOL_MIN_BYTES:
-            return np.empty(shape, dtype)
         raw = np.empty(nbytes + align, _U8)
-    start = -raw.__array_interface__["data"][0] % align
+    start = -raw.__array_interface__["data"][0] % align if align else 0
     return raw[start:start + nbytes].view(dtype).reshape(shape)
 
 
 def alignment(nbytes: int) -> int:
     """Where a pooled buffer for a block of ``nbytes`` starts: a 2 MiB boundary for
-    multiples of 2 MiB, else a page; it is also the buffer's padding in bytes."""
+    multiples of 2 MiB, else a page, and no alignment (0) below :data:`POOL_MIN_BYTES`;
+    it is also the buffer's padding in bytes."""
+    if nbytes < POOL_MIN_BYTES:
+        return 0
     return HUGE_PAGE if nbytes % HUGE_PAGE == 0 else ALIGN
 
 
 def is_buffer_of(raw: object, nbytes: int) -> bool:
     """Whether ``raw`` is a buffer that :func:`shaped` makes for a block of ``nbytes``."""
     return (isinstance(raw, np.ndarray) and raw.base is None and raw.dtype == _U8
-            and raw.ndim == 1 and nbytes >= POOL_MIN_BYTES
-            and raw.nbytes == nbytes + alignment(nbytes))
+            and raw.ndim == 1 and raw.nbytes == nbytes + alignment(nbytes))
 
 
 class BufferPool:

@@ -12,6 +12,14 @@ Budget accounting is double-booked (VII-4.4): a block being written stays in
 exists) and in ``pending_in_bytes``. Buffers of evicted blocks are kept for the next
 load (``pooled_bytes``, see :mod:`ooc._pool`); ``resident_bytes + pooled_bytes`` never
 exceeds the limit.
+
+Buffers of every size are pooled, small ones too, so the C allocator's per-thread
+arenas never hold freed block buffers (see :mod:`ooc._pool`). Outside the limit are the
+blocks' records (state, handle, swap extents, views): about 450 bytes per block while
+absent and up to about 1 KiB once swapped and pinned read-only, which ``stats()``
+reports as ``record_bytes`` (:data:`BLOCK_RECORD_BYTES` per block); they grow with the
+number of blocks, not with the budget: 6 % of the array's bytes at 16 KiB blocks, 0.02 %
+at the default 4 MiB.
 """
 
 from __future__ import annotations
@@ -38,6 +46,11 @@ from ._sizes import parse_size
 from ._stats import Counters, TraceRecorder
 from .prefetch import CyclicStrategy, IOPool, PreemptiveBudget
 from .swap import FileSwap, SwapPolicy
+
+BLOCK_RECORD_BYTES = 1024
+"""A bound of the memory of one block's record, in bytes: what tracemalloc measures for a
+block of an :class:`ooc.ManagedArray` is about 450 bytes absent and 700 to 1000 bytes once
+it has swap extents and a read-only view."""
 
 __all__ = ["MemoryManager"]
 
@@ -198,7 +211,8 @@ class MemoryManager:
         dict
             Bytes: ``resident_bytes`` (block buffers in use), ``pooled_bytes`` (buffers of
             evicted blocks kept for reuse), ``peak_resident_bytes`` (peak of the two
-            together, the memory the manager held),
+            together, the block buffers the manager held), ``record_bytes`` (a bound
+            of the blocks' records, :data:`BLOCK_RECORD_BYTES` each, outside the limit),
             ``pinned_bytes``, ``swapped_bytes`` (stored in swap), ``pending_bytes``
             (``pending_in_bytes`` being read + ``pending_out_bytes`` being written),
             ``preemptive_bytes`` (loaded ahead and not used yet), ``bytes_read`` /
@@ -218,6 +232,7 @@ class MemoryManager:
             self._reap()
             out: dict[str, Any] = self._c.as_dict()
             out["pinned_bytes"] = self._pinned_bytes()
+            out["record_bytes"] = self._c.blocks * BLOCK_RECORD_BYTES
         out["pending_bytes"] = out["pending_in_bytes"] + out["pending_out_bytes"]
         out["limit"] = self.limit
         out["preemptive_limit"] = self._pre.limit

@@ -285,7 +285,7 @@ def test_evicted_buffers_are_reused_unless_still_referenced(make_manager):
 
     from sphooc.ooc._pool import POOL_MIN_BYTES
 
-    size = POOL_MIN_BYTES  # smaller blocks are plain arrays, not pooled
+    size = POOL_MIN_BYTES
     m = make_manager(4 * size, preemptive_fraction=0)
     ptrs = [ooc.ManagedPtr(size, np.uint8, manager=m) for _ in range(8)]
     for i, p in enumerate(ptrs):
@@ -315,4 +315,29 @@ def test_evicted_buffers_are_reused_unless_still_referenced(make_manager):
                                                         strict=True) if p is not resident[1])
     small = ooc.ManagedPtr(1000, np.uint8, manager=m)
     with ooc.adhere_to(small) as a:
-        assert a.base is None  # small blocks are plain arrays
+        # Small blocks are pooled too, in unpadded buffers of their own size.
+        assert a.base is not None and a.base.nbytes == 1000
+
+
+def test_small_block_buffers_are_reused_across_threads(make_manager):
+    """Buffers of blocks below the padded size go back to the pool when evicted and
+    serve the next load, whichever thread loads it (no new allocation per load)."""
+    m = make_manager(8 * 4 * KIB, preemptive_fraction=0, io_threads=2)
+    ptrs = [ooc.ManagedPtr(4 * KIB, np.uint8, manager=m) for _ in range(32)]
+    for i, p in enumerate(ptrs):
+        with ooc.adhere_to(p) as a:
+            a[:] = i
+    seen = set()
+    for _ in range(3):
+        for i, p in enumerate(ptrs):
+            with ooc.adhere_to(p, const=True) as a:
+                assert (a == i).all()
+                raw = p._b.data.base
+                assert raw is not None and raw.nbytes == 4 * KIB
+                seen.add(id(raw))
+    s = m.stats()
+    assert s["resident_bytes"] + s["pooled_bytes"] <= m.limit
+    assert s["record_bytes"] == 32 * 1024
+    # Only as many buffers as fit the budget were ever made: none was freed (its id
+    # could then come back on another object), the same ones served every load.
+    assert len(seen) <= 8
