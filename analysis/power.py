@@ -14,12 +14,14 @@ aliased form ``(V / N) * C(k)`` (Jing 2005) before the deconvolution.
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from dataclasses import dataclass
 from typing import Any
 
 import astropy.units as u
 import numpy as np
 
+from sphooc.analysis._fft_slabs import mode_rows
 from sphooc.errors import InputError
 from sphooc.mapper.windows import WINDOW_DEGREES
 from sphooc.ooc.atomic import atomic_output
@@ -117,20 +119,10 @@ _BYTES_PER_CELL = 40
 _BYTES_PER_PARTICLE = 120
 
 
-def _check_fits_budget(snapshot: Any, n_particles: int, resolution: int) -> None:
-    """Refuse, before reading anything, a spectrum whose arrays exceed the budget."""
-    from sphooc import ooc
-
-    manager = getattr(snapshot, "manager", None) or ooc.get_manager()
-    limit = int(manager.limit)
+def _fits_in_memory(manager: Any, n_particles: int, resolution: int) -> bool:
+    """Whether the in-memory spectrum's arrays fit the budget of ``manager``."""
     needed = _BYTES_PER_CELL * int(resolution) ** 3 + _BYTES_PER_PARTICLE * int(n_particles)
-    if needed > limit:
-        raise InputError(
-            f"the kinetic power spectrum at resolution {resolution} of {n_particles} "
-            f"particles is computed in memory and needs about {ooc.format_size(needed)}, "
-            f"more than the memory budget of {ooc.format_size(limit)}: lower the "
-            "resolution or raise the memory limit"
-        )
+    return needed <= int(manager.limit)
 
 
 def power_spectrum(
@@ -143,12 +135,15 @@ def power_spectrum(
     n_particles: int | None = None,
     contrast: bool = False,
 ) -> PowerSpectrum:
-    """Power spectrum of a periodic cubic grid.
+    """Power spectrum of a periodic cubic grid, in memory or out of core.
 
     Parameters
     ----------
-    grid : numpy.ndarray or Quantity
-        Field values at cell centres, shape (n, n, n).
+    grid : numpy.ndarray, Quantity or ooc.ManagedArray
+        Field values at cell centres, shape (n, n, n). An ``ooc.ManagedArray`` (a grid
+        beyond memory, e.g. from :func:`mapper.grid_chunks`) is transformed by slabs and
+        pencils within its manager's budget (see :mod:`analysis._fft_slabs`); the
+        spectrum equals the in-memory one to rounding.
     box_size : float or Quantity
         Side of the (periodic) box the grid covers, length.
     bins : int or numpy.ndarray, optional
@@ -176,97 +171,138 @@ def power_spectrum(
         A grid that is not cubic, a non-positive box, an unknown window, or
         ``contrast`` with a zero mean.
     """
-    values, value_unit = _strip(grid, "grid")
+    from sphooc import ooc
+
+    managed = isinstance(grid, ooc.ManagedArray)
+    if managed:
+        values, value_unit, shape = None, None, tuple(grid.shape)
+    else:
+        values, value_unit = _strip(grid, "grid")
+        shape = values.shape
     box_value, box_unit = _strip(box_size, "box_size")
     box = float(box_value)
-    if values.ndim != 3 or len(set(values.shape)) != 1:
-        raise InputError(f"grid must be a cubic 3-D array, got shape {values.shape}")
+    if len(shape) != 3 or len(set(shape)) != 1:
+        raise InputError(f"grid must be a cubic 3-D array, got shape {shape}")
     if not box > 0:
         raise InputError(f"box_size must be positive, got {box}")
-    if not np.all(np.isfinite(values)):
+    if values is not None and not np.all(np.isfinite(values)):
         raise InputError("grid contains non-finite values")
     if window is not None and window not in WINDOW_FOURIER_ORDERS:
         raise InputError(f"window must be one of {sorted(WINDOW_FOURIER_ORDERS)}, got {window!r}")
-    n = values.shape[0]
-    field = values.astype(np.float64)
-    if contrast:
-        mean = field.mean()
-        if mean == 0:
-            raise InputError("contrast=True needs a grid with a non-zero mean")
-        field = field / mean - 1.0
-        value_unit = None
+    if n_particles is not None and n_particles <= 0:
+        raise InputError(f"n_particles must be positive, got {n_particles}")
+    n = shape[0]
     cell = box / n
     volume = box**3
-    modes = np.fft.rfftn(field) * cell**3
-    power_3d = np.abs(modes) ** 2 / volume
-    del modes
-
+    shells = _Shells(_edges(bins, log_bins, n, box))
     k_full = 2.0 * np.pi * np.fft.fftfreq(n, d=cell)
     k_half = 2.0 * np.pi * np.fft.rfftfreq(n, d=cell)
-    kx = k_full[:, None, None]
-    ky = k_full[None, :, None]
-    kz = k_half[None, None, :]
-    k_norm = np.sqrt(kx**2 + ky**2 + kz**2)
-
-    shot = 0.0
-    if n_particles is not None:
-        if n_particles <= 0:
-            raise InputError(f"n_particles must be positive, got {n_particles}")
-        shot = volume / n_particles
-        order = WINDOW_FOURIER_ORDERS[window] if window is not None else 1
-        power_3d = power_3d - shot * _aliased_shot_factor([kx, ky, kz], cell, order)
-    if window is not None:
-        order = WINDOW_FOURIER_ORDERS[window]
-        w2 = (np.sinc(kx * cell / (2 * np.pi)) * np.sinc(ky * cell / (2 * np.pi))
-              * np.sinc(kz * cell / (2 * np.pi))) ** (2 * order)
-        power_3d = power_3d / w2
-
+    shot = 0.0 if n_particles is None else volume / n_particles
     # rfft stores half the modes: the others are complex conjugates, same power.
     weight = np.full(k_half.shape[0], 2.0)
     weight[0] = 1.0
     if n % 2 == 0:
         weight[-1] = 1.0
-    weight_3d = np.broadcast_to(weight[None, None, :], power_3d.shape)
 
-    fundamental = 2.0 * np.pi / box
-    nyquist = np.pi * n / box
-    if bins is None:
-        edges = fundamental * (np.arange(n // 2 + 1) + 0.5)
-    elif np.ndim(bins) == 0:
-        count = int(bins)
-        if count < 1:
-            raise InputError(f"bins must be >= 1, got {count}")
-        if log_bins:
-            edges = np.geomspace(fundamental * 0.999, nyquist, count + 1)
-        else:
-            edges = np.linspace(fundamental * 0.5, nyquist, count + 1)
+    def add(modes: np.ndarray, kx: np.ndarray, ky: Any, kz: np.ndarray) -> None:
+        power = np.abs(modes * cell**3) ** 2 / volume
+        if n_particles is not None:
+            order = WINDOW_FOURIER_ORDERS[window] if window is not None else 1
+            power -= shot * _aliased_shot_factor([kx, ky, kz], cell, order)
+        if window is not None:
+            order = WINDOW_FOURIER_ORDERS[window]
+            w2 = (np.sinc(kx * cell / (2 * np.pi)) * np.sinc(ky * cell / (2 * np.pi))
+                  * np.sinc(kz * cell / (2 * np.pi))) ** (2 * order)
+            power /= w2
+        k_norm = np.sqrt(kx**2 + ky**2 + kz**2)
+        shells.add(k_norm, power, np.broadcast_to(weight, power.shape))
+
+    if not managed:
+        field = values.astype(np.float64)
+        if contrast:
+            mean = field.mean()
+            if mean == 0:
+                raise InputError("contrast=True needs a grid with a non-zero mean")
+            field = field / mean - 1.0
+            value_unit = None
+        modes = np.fft.rfftn(field)
+        del field
+        add(modes, k_full[:, None, None], k_full[None, :, None], k_half[None, None, :])
+        del modes
     else:
-        edges = np.asarray(bins, dtype=np.float64)
-        if edges.ndim != 1 or edges.shape[0] < 2 or np.any(np.diff(edges) <= 0):
-            raise InputError("bins must be an increasing 1-D array of at least two edges")
-    which = np.digitize(k_norm.ravel(), edges) - 1
-    inside = (which >= 0) & (which < edges.shape[0] - 1)
-    which = which[inside]
-    n_bins = edges.shape[0] - 1
-    w = weight_3d.ravel()[inside]
-    counts = np.bincount(which, weights=w, minlength=n_bins)
-    sum_k = np.bincount(which, weights=w * k_norm.ravel()[inside], minlength=n_bins)
-    sum_p = np.bincount(which, weights=w * power_3d.ravel()[inside], minlength=n_bins)
-    filled = counts > 0
-    k_mean = sum_k[filled] / counts[filled]
-    p_mean = sum_p[filled] / counts[filled]
-    # Pairs of conjugate modes count once: the field is real.
-    n_modes = np.round(counts[filled] / 2.0 + 0.5 * (counts[filled] % 2)).astype(np.int64)
+        mean = float(grid.sum()) / n**3 if contrast else 1.0
+        if contrast and mean == 0:
+            raise InputError("contrast=True needs a grid with a non-zero mean")
 
+        def prepare(plane: np.ndarray) -> np.ndarray:
+            if not np.all(np.isfinite(plane)):
+                raise InputError("grid contains non-finite values")
+            if contrast:
+                plane /= mean
+                plane -= 1.0
+            return plane
+
+        for iy, row in mode_rows(grid, prepare):
+            add(row, k_full[:, None], k_full[iy], k_half[None, :])
+
+    k_mean, p_mean, n_modes, low, high = shells.result()
     k_out: Any = k_mean
-    low: Any = edges[:-1][filled]
-    high: Any = edges[1:][filled]
     p_out: Any = p_mean
     if box_unit is not None or value_unit is not None:
         length = box_unit if box_unit is not None else u.dimensionless_unscaled
         k_out, low, high = k_mean / length, low / length, high / length
         p_out = p_mean * (value_unit or u.dimensionless_unscaled) ** 2 * length**3
     return PowerSpectrum(k_out, p_out, n_modes, low, high, shot)
+
+
+def _edges(bins: int | np.ndarray | None, log_bins: bool, n: int, box: float) -> np.ndarray:
+    """Edges of the k-bins of an n^3 grid of a box of side ``box`` (see power_spectrum)."""
+    fundamental = 2.0 * np.pi / box
+    nyquist = np.pi * n / box
+    if bins is None:
+        return fundamental * (np.arange(n // 2 + 1) + 0.5)
+    if np.ndim(bins) == 0:
+        count = int(bins)
+        if count < 1:
+            raise InputError(f"bins must be >= 1, got {count}")
+        if log_bins:
+            return np.geomspace(fundamental * 0.999, nyquist, count + 1)
+        return np.linspace(fundamental * 0.5, nyquist, count + 1)
+    edges = np.asarray(bins, dtype=np.float64)
+    if edges.ndim != 1 or edges.shape[0] < 2 or np.any(np.diff(edges) <= 0):
+        raise InputError("bins must be an increasing 1-D array of at least two edges")
+    return edges
+
+
+class _Shells:
+    """Weighted sums of modes in spherical shells of k, added chunk by chunk."""
+
+    def __init__(self, edges: np.ndarray) -> None:
+        self.edges = edges
+        n_bins = edges.shape[0] - 1
+        self.counts = np.zeros(n_bins)
+        self.sum_k = np.zeros(n_bins)
+        self.sum_p = np.zeros(n_bins)
+
+    def add(self, k_norm: np.ndarray, power: np.ndarray, weight: np.ndarray) -> None:
+        """Add modes: ``|k|``, P and conjugate weights of the same shape."""
+        n_bins = self.counts.shape[0]
+        which = np.digitize(k_norm.ravel(), self.edges) - 1
+        inside = (which >= 0) & (which < n_bins)
+        which = which[inside]
+        w = weight.ravel()[inside]
+        self.counts += np.bincount(which, weights=w, minlength=n_bins)
+        self.sum_k += np.bincount(which, weights=w * k_norm.ravel()[inside], minlength=n_bins)
+        self.sum_p += np.bincount(which, weights=w * power.ravel()[inside], minlength=n_bins)
+
+    def result(self) -> tuple[np.ndarray, ...]:
+        """Mean k, mean P, modes, low and high edges of the bins holding modes."""
+        filled = self.counts > 0
+        counts = self.counts[filled]
+        # Pairs of conjugate modes count once: the field is real.
+        n_modes = np.round(counts / 2.0 + 0.5 * (counts % 2)).astype(np.int64)
+        return (self.sum_k[filled] / counts, self.sum_p[filled] / counts, n_modes,
+                self.edges[:-1][filled], self.edges[1:][filled])
 
 
 def kinetic_power_spectrum(
@@ -319,39 +355,32 @@ def kinetic_power_spectrum(
         shell-integrated kinetic spectrum, whose integral is ``<v^2>`` (the sum over the
         three components).
     """
-    from sphooc import mapper
+    from sphooc import ooc
 
     if not getattr(snapshot, "periodic", False) or snapshot.box_size is None:
         raise InputError("the kinetic power spectrum needs a periodic snapshot with a box size")
     view = snapshot.view(species)
     if len(view) == 0:
         raise InputError(f"the snapshot has no {species} particles")
-    _check_fits_budget(snapshot, len(view), resolution)
+
+    manager = getattr(snapshot, "manager", None) or ooc.get_manager()
     box_side = float(np.asarray(snapshot.box_size).ravel()[0])
-    positions = np.asarray(view["Coordinates"], dtype=np.float64)
-    hsml = np.asarray(view["SmoothingLength"], dtype=np.float64)
-    volume = np.asarray(view["Masses"], dtype=np.float64) / np.asarray(
-        view["Density"], dtype=np.float64
-    )
-    velocities = view["Velocities"].to("km/s").value
-    for name, values in (("Coordinates", positions), ("SmoothingLength", hsml),
-                         ("Masses / Density", volume), ("Velocities", velocities)):
-        if not np.all(np.isfinite(values)):
-            raise InputError(f"snapshot {getattr(snapshot, 'path', '')}: field {name} of the "
-                             f"{species} particles contains NaN or infinite values")
     kernel = kernel or getattr(snapshot, "kernel", None) or "cubic_spline"
     box = ((0.0, box_side),) * 3
     window = method if method in WINDOW_FOURIER_ORDERS else None
+    if _fits_in_memory(manager, len(view), resolution):
+        components = _components_in_memory(snapshot, view, species, box, resolution, method,
+                                           kernel, unity)
+    else:
+        components = _components_out_of_core(snapshot, view, species, box, resolution, method,
+                                             kernel, unity, manager)
     total = None
     spectrum = None
-    for axis in range(3):
-        component = mapper.grid(
-            positions, hsml, volume * velocities[:, axis], box=box, shape=resolution,
-            method=method, kernel=kernel, periodic=True, normalise=unity,
-            volumes=volume if unity else None,
-        )
+    for component in components:
         spectrum = power_spectrum(component, box_side, bins=bins, log_bins=log_bins,
                                   window=window)
+        if isinstance(component, ooc.ManagedArray):
+            component.free()
         total = spectrum.power if total is None else total + spectrum.power
     # Physical length per comoving code length, for k and P(k).
     side = view["Coordinates"].quantity_of(np.array([box_side]), comoving=comoving)[0]
@@ -361,3 +390,82 @@ def kinetic_power_spectrum(
         spectrum.n_modes, spectrum.k_low / scale / u.kpc, spectrum.k_high / scale / u.kpc,
         0.0,
     )
+
+
+def _check_finite(snapshot: Any, species: str, name: str, values: np.ndarray) -> None:
+    if not np.all(np.isfinite(values)):
+        raise InputError(f"snapshot {getattr(snapshot, 'path', '')}: field {name} of the "
+                         f"{species} particles contains NaN or infinite values")
+
+
+def _components_in_memory(snapshot: Any, view: Any, species: str, box: tuple, resolution: int,
+                          method: str, kernel: str, unity: bool) -> Iterator[np.ndarray]:
+    """The three gridded velocity components, with every particle read at once."""
+    from sphooc import mapper
+
+    positions = np.asarray(view["Coordinates"], dtype=np.float64)
+    hsml = np.asarray(view["SmoothingLength"], dtype=np.float64)
+    volume = np.asarray(view["Masses"], dtype=np.float64) / np.asarray(
+        view["Density"], dtype=np.float64
+    )
+    velocities = view["Velocities"].to("km/s").value
+    for name, values in (("Coordinates", positions), ("SmoothingLength", hsml),
+                         ("Masses / Density", volume), ("Velocities", velocities)):
+        _check_finite(snapshot, species, name, values)
+    for axis in range(3):
+        yield mapper.grid(
+            positions, hsml, volume * velocities[:, axis], box=box, shape=resolution,
+            method=method, kernel=kernel, periodic=True, normalise=unity,
+            volumes=volume if unity else None,
+        )
+
+
+def _components_out_of_core(snapshot: Any, view: Any, species: str, box: tuple,
+                            resolution: int, method: str, kernel: str, unity: bool,
+                            manager: Any) -> Iterator[Any]:
+    """The three gridded velocity components as managed grids, streaming the particles
+    (one pass per component, and one for the unity field)."""
+    from sphooc.mapper.gridder import map_chunks
+    from sphooc.mapper.target import Target
+
+    target = Target.grid(box, resolution, periodic=True)
+    velocities = view["Velocities"]
+
+    def chunks(axis: int | None) -> Iterator[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+        names = ["Coordinates", "SmoothingLength", "Masses", "Density"]
+        if axis is not None:
+            names.append("Velocities")
+        for chunk in view.iter_chunks(names):
+            positions = np.asarray(chunk["Coordinates"], dtype=np.float64)
+            hsml = np.asarray(chunk["SmoothingLength"], dtype=np.float64)
+            volume = np.asarray(chunk["Masses"], dtype=np.float64) / np.asarray(
+                chunk["Density"], dtype=np.float64)
+            for name, values in (("Coordinates", positions), ("SmoothingLength", hsml),
+                                 ("Masses / Density", volume)):
+                _check_finite(snapshot, species, name, values)
+            if axis is None:
+                yield positions, hsml, volume
+                continue
+            v = velocities.quantity_of(np.asarray(chunk["Velocities"])[:, axis]).to_value(
+                u.km / u.s)
+            _check_finite(snapshot, species, "Velocities", v)
+            yield positions, hsml, volume * v
+
+    def run(axis: int | None) -> Any:
+        return map_chunks(chunks(axis), target, method=method, kernel=kernel, manager=manager)
+
+    weights = run(None) if unity else None
+    try:
+        for axis in range(3):
+            component = run(axis)
+            if weights is not None:
+                # As mapper.grid(normalise=True): zero where no particle reaches.
+                for (_, _, top), (_, _, bottom) in zip(
+                        component.iter_blocks(const=False), weights.iter_blocks(const=True),
+                        strict=True):
+                    np.divide(top, bottom, out=top, where=bottom > 0.0)
+                    top[~(bottom > 0.0)] = 0.0
+            yield component
+    finally:
+        if weights is not None:
+            weights.free()

@@ -48,8 +48,25 @@ def test_nan_velocities_in_power_name_the_field(snapshot, tmp_path, capsys):
     assert "field Velocities of the gas particles contains NaN" in error
 
 
-def test_power_beyond_the_budget_is_refused_before_reading(snapshot, tmp_path, capsys):
-    assert main(["power", str(snapshot), "--resolution", "256", "--memory-limit", "16MiB",
+@pytest.mark.slow
+def test_power_beyond_the_budget_is_computed_out_of_core(snapshot, tmp_path, capsys):
+    # 32^3 needs about 4 MiB in memory; under 256 KiB the grid and FFT go out of core.
+    outputs = {}
+    for limit in ("256KiB", "1GiB"):
+        out = tmp_path / f"pw-{limit}.csv"
+        assert main(["power", str(snapshot), "--resolution", "32", "--memory-limit", limit,
+                     "--out", str(out)]) == 0, capsys.readouterr().err
+        outputs[limit] = np.loadtxt(out, delimiter=",", skiprows=1)
+    np.testing.assert_allclose(outputs["256KiB"], outputs["1GiB"], rtol=1e-10)
+
+
+def test_nan_velocities_out_of_core_are_named(snapshot, tmp_path, capsys):
+    with h5py.File(snapshot, "r+") as f:
+        velocities = f["PartType0/Velocities"]
+        last = velocities[-1]
+        last[2] = np.inf
+        velocities[-1] = last
+    assert main(["power", str(snapshot), "--resolution", "32", "--memory-limit", "256KiB",
                  "--out", str(tmp_path / "pw.csv")]) == 1
-    assert "more than the memory budget" in capsys.readouterr().err
+    assert "field Velocities of the gas particles contains NaN" in capsys.readouterr().err
     assert sorted(p.name for p in tmp_path.iterdir()) == ["S.hdf5"]
