@@ -62,6 +62,22 @@ class RowFilter(Filter):
             return mask
         return np.isin(stored, keep)
 
+    def field_names(self, view: Any) -> list[str]:
+        return []
+
+    def on_rows(self, start: int, stop: int, data: Any) -> RowFilter:
+        # The kept rows that fall in start:stop, counted from start.
+        shifted: dict[int, slice | np.ndarray] = {}
+        for number, keep in self.rows.items():
+            if isinstance(keep, slice):
+                lo = min(max(keep.start - start, 0), stop - start)
+                hi = min(max(keep.stop - start, lo), stop - start)
+                shifted[number] = slice(lo, hi)
+            else:
+                keep = np.asarray(keep, dtype=np.int64)
+                shifted[number] = keep[(keep >= start) & (keep < stop)] - start
+        return RowFilter(shifted)
+
     def __repr__(self) -> str:
         return f"RowFilter({self.rows!r})"
 

@@ -41,6 +41,36 @@ class Filter:
         """Boolean per row of ``view``."""
         raise NotImplementedError
 
+    def field_names(self, view: Any) -> list[str]:
+        """Names of the fields of ``view`` that :meth:`mask` reads."""
+        raise InputError(
+            f"selection {self!r} cannot be evaluated row range by row range (as Dask "
+            "workers do): it does not say which fields it reads; map it without a client"
+        )
+
+    def on_rows(self, start: int, stop: int, data: Any) -> Filter:
+        """The same filter for a view of the stored rows ``start:stop`` only.
+
+        Every row's truth value must stay what it is in the whole view, so that
+        workers can each evaluate their own rows (a Dask map of a selection).
+
+        Parameters
+        ----------
+        start, stop : int
+            The stored rows the view holds (its row 0 is stored row ``start``).
+        data : SnapshotData
+            The description of the view's snapshot (masks are bound to one).
+
+        Returns
+        -------
+        Filter
+            The filter for that view.
+        """
+        raise InputError(
+            f"selection {self!r} cannot be evaluated row range by row range (as Dask "
+            "workers do); map it without a client"
+        )
+
     def __and__(self, other: Any) -> Filter:
         return _Combined("and", (self, as_filter(other)))
 
@@ -71,6 +101,12 @@ class _Combined(Filter):
             result = combine(result, m)
         return result
 
+    def field_names(self, view: Any) -> list[str]:
+        return sorted({name for p in self.parts for name in p.field_names(view)})
+
+    def on_rows(self, start: int, stop: int, data: Any) -> Filter:
+        return _Combined(self.op, tuple(p.on_rows(start, stop, data) for p in self.parts))
+
 
 @dataclass(frozen=True, eq=False)
 class _Inverted(Filter):
@@ -83,6 +119,12 @@ class _Inverted(Filter):
         if not self.part.applies_to(view):
             return np.ones(len(view), dtype=bool)
         return np.logical_not(self.part.mask(view))
+
+    def field_names(self, view: Any) -> list[str]:
+        return self.part.field_names(view)
+
+    def on_rows(self, start: int, stop: int, data: Any) -> Filter:
+        return _Inverted(self.part.on_rows(start, stop, data))
 
 
 class Mask(Filter):
@@ -137,6 +179,10 @@ class Mask(Filter):
     def field_names(self, view: Any) -> list[str]:
         """Names in the expression that are fields of ``view`` (others must be units)."""
         return sorted(name for name in self.expr.names() if name in view)
+
+    def on_rows(self, start: int, stop: int, data: Any) -> Mask:
+        # Elementwise: the same expression, bound to the view's description.
+        return Mask(self.expr, self.number, None if self.data is None else data)
 
     def applies_to(self, view: Any) -> bool:
         if self.data is not None and view.data is not self.data:

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 from collections.abc import Iterator
 from dataclasses import dataclass, field
+from functools import partial
 from typing import Any
 
 import astropy.units as u
@@ -205,8 +206,18 @@ def box_of(species: Any) -> np.ndarray:
     numpy.ndarray of float64, shape (3, 2)
         ``[[x0, x1], [y0, y1], [z0, z1]]`` in code units of Coordinates.
     """
-    if species.periodic and species.box_size is not None and species.rows is None:
+    if _whole_box(species):
         return np.stack([np.zeros(3), np.asarray(species.box_size, dtype=np.float64)], axis=1)
+    return _box_around(species, *_extent(species))
+
+
+def _whole_box(species: Any) -> bool:
+    """Whether the default region is the periodic box (no selection to bound)."""
+    return bool(species.periodic and species.box_size is not None and not species.filters)
+
+
+def _extent(species: Any) -> tuple[np.ndarray, np.ndarray]:
+    """Lowest and highest reach ``r -+ H`` of the particles per axis (inf, -inf: none)."""
     low = np.full(3, np.inf)
     high = np.full(3, -np.inf)
     names = ["Coordinates"] + (["SmoothingLength"] if "SmoothingLength" in species else [])
@@ -217,6 +228,11 @@ def box_of(species: Any) -> np.ndarray:
         support = chunk.get("SmoothingLength", np.zeros(len(positions)))[:, None]
         low = np.minimum(low, (positions - support).min(axis=0))
         high = np.maximum(high, (positions + support).max(axis=0))
+    return low, high
+
+
+def _box_around(species: Any, low: np.ndarray, high: np.ndarray) -> np.ndarray:
+    """The region of :func:`box_of` from the particles' extent."""
     if not np.all(np.isfinite(low)):
         raise InputError(f"snapshot {species.path}: no particles of type {species.number} to map")
     # A little margin so that particles on the upper face count (the box is half open).
@@ -224,10 +240,10 @@ def box_of(species: Any) -> np.ndarray:
     return np.stack([low, high + margin], axis=1)
 
 
-def _region(species: Any, box: Any, center: Any) -> np.ndarray:
-    """The region mapped: ``box`` checked, or :func:`box_of` the species."""
+def _region(species: Any, box: Any, center: Any, default: Any = None) -> np.ndarray:
+    """The region mapped: ``box`` checked, or ``default()`` (:func:`box_of` the species)."""
     if box is None:
-        return box_of(species)
+        return box_of(species) if default is None else default()
     region = np.asarray(box, dtype=np.float64)
     if region.shape not in ((3, 2), (6,)):
         raise InputError(f"box must be ((x0, x1), (y0, y1), (z0, z1)), got shape {region.shape}")
@@ -299,6 +315,38 @@ def _chunks(
                 keep &= (positions[:, i] >= region[i, 0]) & (positions[:, i] < region[i, 1])
             inside[0] += float(np.sum(masses[keep]))
         yield positions, hsml, amounts
+
+
+def _joined(chunks: Iterator[tuple[np.ndarray, ...]]) -> tuple[np.ndarray, ...]:
+    """The chunks of :func:`_chunks` as one ``(positions, H, amounts)`` triple."""
+    pieces = list(chunks)
+    if not pieces:
+        return np.empty((0, 3)), np.empty(0), np.empty(0)
+    return tuple(np.concatenate([np.asarray(p[i]) for p in pieces]) for i in range(3))
+
+
+def _rows_for_map(
+    view: Any, value_field: str | None, region: np.ndarray, periodic: bool, transformed: bool,
+    rotation: np.ndarray | None, center: np.ndarray | None,
+) -> tuple[Any, ...]:
+    """What a Dask worker maps of its rows: the in-process chunks, joined.
+
+    Returns ``(positions, H, masses[, masses * value_field], mass_inside)``, the same
+    particles and images that :func:`_mapped` streams in this process.
+    """
+    transform = _view_of(view, region, rotation, center)[0] if transformed else None
+    inside = [0.0]
+    positions, hsml, masses = _joined(_chunks(view, None, inside, region, periodic, transform))
+    if value_field is None:
+        return positions, hsml, masses, inside[0]
+    weighted = _joined(_chunks(view, value_field, view=transform))[2]
+    return positions, hsml, masses, weighted, inside[0]
+
+
+def _scan_rows(view: Any, extent: bool) -> tuple[int, np.ndarray, np.ndarray]:
+    """A Dask worker's count of its selected rows and (with ``extent``) their extent."""
+    low, high = _extent(view) if extent else (np.full(3, np.inf), np.full(3, -np.inf))
+    return len(view), low, high
 
 
 def _view_of(
@@ -373,8 +421,11 @@ def _mapped(
     progress: bool | None,
     rotation: np.ndarray | None = None,
     center: Any = None,
+    client: Any = None,
 ) -> Map:
-    if len(species) == 0:
+    # On Dask the workers count a selection (below); here it is counted in place.
+    n_particles = None if client is not None else len(species)
+    if n_particles == 0:
         raise InputError(f"snapshot {species.path}: no particles of type {species.number} to map")
     for name in ("Coordinates", "SmoothingLength", "Masses"):
         if name not in species:
@@ -385,14 +436,22 @@ def _mapped(
                 f"which mapping needs ({advice})"
             )
     check_mapped_field(species, field_name)
-    region = _region(species, box, center)
+    default_region = None
+    if client is not None:
+        from sphooc.analysis import _dask_snapshot
+
+        names = ["Coordinates", "SmoothingLength", "Masses"]
+        plan = _dask_snapshot.plan_rows(
+            species, names if field_name == "Density" else [*names, field_name])
+        n_particles, default_region = _scan_on_dask(client, plan, species, box)
+    region = _region(species, box, center, default_region)
     if center is not None:
         center = np.asarray(center, dtype=np.float64)
     if box is None and rotation is None:
         # The default region holds every particle as it is (the periodic box, or the
         # selection's extent with its kernel support): no images to take.
         view = None
-        periodic = bool(species.periodic and species.rows is None)
+        periodic = bool(species.periodic and not species.filters)
     else:
         view, periodic = _view_of(species, region, rotation, center)
     kernel_name = kernel or species.kernel or "cubic_spline"
@@ -412,12 +471,23 @@ def _mapped(
         # Before any work: raises the KeyError naming the file and field.
         species[field_name]
     mass_in_region = [0.0]
-    total = run(_chunks(species, None, mass_in_region, region, periodic, view))
+    if client is None:
+        total = run(_chunks(species, None, mass_in_region, region, periodic, view))
+        weighted = None if is_density else run(_chunks(species, field_name, view=view))
+    else:
+        # The same chunks, read and deposited by the workers, each its own rows.
+        rows = partial(_rows_for_map, value_field=None if is_density else field_name,
+                       region=region, periodic=periodic, transformed=view is not None,
+                       rotation=rotation, center=center)
+        maps, (mass_in_region[0],) = _dask_snapshot.map_rows(
+            client, plan, rows, target, method=method, kernel=kernel_name,
+            amounts=["Masses"] if is_density else ["Masses", f"Masses * {field_name}"],
+            n_values=1, manager=manager)
+        total, weighted = maps[0], None if is_density else maps[1]
     if is_density:
         code_unit = (mass / per_cell).decompose()
         values = total
     else:
-        weighted = run(_chunks(species, field_name, view=view))
         code_unit = _unit_of(species, field_name)
         values = _ratio(weighted, total)
     mass_error = float("nan")
@@ -441,8 +511,31 @@ def _mapped(
     return Map(values=values, field=field_name, box=region, axis=axis,
                length_unit=length.to(u.kpc), unit=unit, method=method,
                kernel=kernel_name, mass_error=mass_error, rotation=rotation,
-               info={"n_particles": len(species), "periodic": periodic,
+               info={"n_particles": n_particles, "periodic": periodic,
                      **_header_info(species)})
+
+
+def _scan_on_dask(client: Any, plan: Any, species: Any, box: Any) -> tuple[int, Any]:
+    """Count a selection, and find its default region, on the workers.
+
+    Returns the particle count and, where the region comes from the particles'
+    extent, a function giving it (else None). Raises as :func:`_mapped` does when
+    nothing is selected. Nothing is read for a whole particle type in a given box.
+    """
+    from sphooc.analysis import _dask_snapshot
+
+    extent = box is None and not _whole_box(species)
+    if not species.filters and not extent:
+        return plan.count, None
+    scans = _dask_snapshot.run_rows(client, plan, partial(_scan_rows, extent=extent))
+    count = sum(int(n) for n, _, _ in scans)
+    if count == 0:
+        raise InputError(f"snapshot {species.path}: no particles of type {species.number} to map")
+    if not extent:
+        return count, None
+    low = np.min([low for _, low, _ in scans], axis=0)
+    high = np.max([high for _, _, high in scans], axis=0)
+    return count, lambda: _box_around(species, low, high)
 
 
 def _ratio(numerator: Any, denominator: Any) -> Any:
@@ -480,6 +573,7 @@ def project(
     los: Any = None,
     up: Any = None,
     center: Any = None,
+    client: Any = None,
 ) -> Map:
     """Project a field of one particle type along an axis, streaming the particles.
 
@@ -525,6 +619,14 @@ def project(
         The direction that points up on a ``los`` map.
     center : array_like, optional
         Centre of the rotation, code units (default: the box's centre).
+    client : distributed.Client or str, optional
+        Make the map on a Dask cluster: a client, or a scheduler address
+        (``"tcp://host:8786"``, connected to for this call). Each worker reads its own
+        row ranges of the snapshot file(s), applies the selection and deposits them;
+        only partial maps travel. The result equals the in-process one to rounding.
+        Selections by region, field expression or catalogue rows work; fields made in
+        this process (SPH estimates) and custom filters are refused with an
+        :class:`sphooc.errors.InputError`.
 
     Returns
     -------
@@ -532,11 +634,20 @@ def project(
         ``values`` in Msun/kpc^2 (density) or the field's physical unit, indexed
         ``[a, b]`` over the two remaining axes in increasing order (of the view's axes
         when rotated).
+
+    Raises
+    ------
+    TimeoutError
+        When no Dask scheduler answers at the ``client`` address (dask's
+        ``distributed.comm.timeouts.connect``), naming the address.
     """
+    from sphooc.analysis._dask_snapshot import connected
+
     rotation = _rotation_of(rotation, los, up, axis)
-    return _mapped(species, field, axis=_parse_axis(axis), resolution=resolution, box=box,
-                   method=method, kernel=kernel, manager=manager, progress=progress,
-                   rotation=rotation, center=center)
+    with connected(client) as live:
+        return _mapped(species, field, axis=_parse_axis(axis), resolution=resolution,
+                       box=box, method=method, kernel=kernel, manager=manager,
+                       progress=progress, rotation=rotation, center=center, client=live)
 
 
 def _rotation_of(rotation: Any, los: Any, up: Any, axis: Any) -> np.ndarray | None:
@@ -562,6 +673,7 @@ def grid(
     kernel: str | None = None,
     manager: Any = None,
     progress: bool | None = None,
+    client: Any = None,
 ) -> Map:
     """Grid a field of one particle type in 3D, streaming the particles.
 
@@ -573,8 +685,9 @@ def grid(
         ``"Density"`` for mass per volume, any other field for its mass-weighted mean.
     resolution : int or (int, int, int)
         Cells per axis.
-    box, method, kernel, manager, progress
-        As for :func:`project`.
+    box, method, kernel, manager, progress, client
+        As for :func:`project` (on Dask, a grid larger than the budget is gathered
+        slab by slab).
 
     Returns
     -------
@@ -583,8 +696,12 @@ def grid(
         an ``ooc.ManagedArray`` (values in ``Map.unit``) when the grid does not fit
         the memory budget.
     """
-    return _mapped(species, field, axis=None, resolution=resolution, box=box, method=method,
-                   kernel=kernel, manager=manager, progress=progress)
+    from sphooc.analysis._dask_snapshot import connected
+
+    with connected(client) as live:
+        return _mapped(species, field, axis=None, resolution=resolution, box=box,
+                       method=method, kernel=kernel, manager=manager, progress=progress,
+                       client=live)
 
 
 def slice(

@@ -57,6 +57,13 @@ class Region(Filter):
             out[start:stop] = self._inside(positions, view, *params)
         return out
 
+    def field_names(self, view: Any) -> list[str]:
+        return ["Coordinates"]
+
+    def on_rows(self, start: int, stop: int, data: Any) -> Region:
+        # Elementwise in the positions: the same region.
+        return self
+
     def _parameters(self, view: Any) -> tuple[Any, ...]:
         raise NotImplementedError
 

@@ -25,7 +25,7 @@ from sphooc.analysis.io import FieldSpec, SnapshotData, read_snapshot_data
 from sphooc.analysis.units import CodeUnits, FieldUnit, to_quantity
 from sphooc.errors import BadIndexError, InputError, UnknownNameError
 
-__all__ = ["SPECIES", "Field", "HeaderWarning", "Snapshot", "Species", "load"]
+__all__ = ["SPECIES", "Field", "HeaderWarning", "Snapshot", "Species", "load", "species_of_data"]
 
 # Names of the Gadget particle types; others are reached with ``snapshot.part(n)``.
 SPECIES: dict[str, int] = {"gas": 0, "dm": 1, "stars": 4, "bh": 5}
@@ -175,6 +175,16 @@ class Snapshot:
         """Box side per axis, code units (comoving), shape (3,), or None."""
         box = self.data.box_size
         return None if box is None else box.copy()
+
+    @property
+    def filters(self) -> tuple[Any, ...]:
+        """The selection filters of this view, in the order applied (empty: no selection)."""
+        return self._filters
+
+    @property
+    def mean_molecular_weight(self) -> float | None:
+        """The mean molecular weight given to :func:`load` (None when not given)."""
+        return self._store.mean_molecular_weight
 
     @property
     def catalogue(self) -> Any:
@@ -740,6 +750,37 @@ def load(
     snapshot = Snapshot(_Store(data, manager, mean_molecular_weight))
     snapshot._store.catalogue = _attach_catalogue(catalogue, snapshot)
     return snapshot
+
+
+def species_of_data(
+    data: SnapshotData,
+    number: int,
+    filters: Sequence[Any] = (),
+    *,
+    manager: Any = None,
+    mean_molecular_weight: float | None = None,
+) -> Species:
+    """A species view over a reader's :class:`analysis.io.SnapshotData`, no file opened.
+
+    Parameters
+    ----------
+    data : SnapshotData
+        What a reader (or a caller building a view of some rows) describes.
+    number : int
+        Particle type.
+    filters : sequence of Filter
+        Selection filters, applied in order.
+    manager : ooc.MemoryManager, optional
+        Manager of the field arrays; the process default when omitted.
+    mean_molecular_weight : float, optional
+        As for :func:`load`.
+
+    Returns
+    -------
+    Species
+        The view.
+    """
+    return Species(_Store(data, manager, mean_molecular_weight), int(number), tuple(filters))
 
 
 def _attach_catalogue(catalogue: Any, snapshot: Snapshot) -> Any:

@@ -6,7 +6,8 @@ Two designs, for two sizes of grid:
   grid (or, with ``slab_rows``, partial slabs along axis 0) and sum the partials in a
   tree of fan-in ``split_every``; the result is a lazy dask array. Use them when the
   grid (or one slab of it, times the partials dask keeps alive) fits a worker's
-  memory.
+  memory. :func:`map_delayed` does the same for delayed chunks that the workers make
+  themselves (``analysis.maps`` reads snapshot rows that way).
 * :func:`grid_to_zarr` / :func:`project_to_zarr` decompose the grid by rows along
   axis 0 into ``parts``: one task per part runs an out-of-core :class:`mapper.Gridder`
   holding only its rows under its own ``ooc`` memory budget, reads every particle
@@ -32,6 +33,7 @@ from typing import Any
 import dask
 import dask.array as da
 import numpy as np
+from dask.delayed import Delayed
 
 from sphooc import ooc
 from sphooc.errors import InputError
@@ -51,7 +53,15 @@ from sphooc.mapper.zarr_io import (
     write_rows,
 )
 
-__all__ = ["grid", "grid_to_zarr", "map_particles", "map_to_zarr", "project", "project_to_zarr"]
+__all__ = [
+    "grid",
+    "grid_to_zarr",
+    "map_delayed",
+    "map_particles",
+    "map_to_zarr",
+    "project",
+    "project_to_zarr",
+]
 
 # Parts when no dask.distributed client is active.
 _DEFAULT_PARTS = 2
@@ -144,32 +154,48 @@ def _aligned(positions: Any, smoothing_lengths: Any, amounts: Any) -> tuple[da.A
     return positions, smoothing_lengths, amounts
 
 
+def _partial_of_chunk(
+    index: int,
+    chunk: tuple[np.ndarray, np.ndarray, np.ndarray],
+    rows: tuple[int, int],
+    slab_rows: int,
+    target: Target,
+    method: str,
+    kernel: str,
+) -> np.ndarray:
+    # A delayed chunk arrives as one (positions, smoothing_lengths, amounts) value.
+    positions, smoothing_lengths, amounts = chunk
+    return _partial(index, positions, smoothing_lengths, amounts, rows, slab_rows, target,
+                    method, kernel)
+
+
 def _reduce(
-    positions: Any,
-    smoothing_lengths: Any,
-    amounts: Any,
+    blocks: list[Any],
     target: Target,
     method: str,
     kernel: str,
     slab_rows: int | None,
     split_every: int,
 ) -> da.Array:
+    # ``blocks``: per particle block, a triple of delayed arrays or one delayed triple.
     method = snsb.check_method(method, streaming=True)
     kernel = check_kernel(kernel)
     geometry = target.geometry
     if split_every < 2:
         raise InputError(f"split_every must be >= 2, got {split_every}")
-    blocks = _blocks(positions, smoothing_lengths, amounts)
     n0 = geometry.shape[0]
     rows = n0 if slab_rows is None else max(1, min(int(slab_rows), n0))
     layout = SlabLayout(n0, rows)
     partial = dask.delayed(_partial, pure=True)
+    partial_of_chunk = dask.delayed(_partial_of_chunk, pure=True)
     slabs = []
     for s in range(layout.n_slabs):
         bounds = layout.bounds(s)
         parts = [
-            partial(b, pos, hsml, amount, bounds, rows, target, method, kernel)
-            for b, (pos, hsml, amount) in enumerate(blocks)
+            partial(b, *block, bounds, rows, target, method, kernel)
+            if isinstance(block, tuple)
+            else partial_of_chunk(b, block, bounds, rows, target, method, kernel)
+            for b, block in enumerate(blocks)
         ]
         total = _tree_sum(parts, split_every)
         slab_shape = (bounds[1] - bounds[0], *geometry.shape[1:])
@@ -221,8 +247,54 @@ def map_particles(
     """
     if not isinstance(target, Target):
         raise InputError(f"target must be a mapper.Target, got {type(target).__name__}")
-    return _reduce(positions, smoothing_lengths, amounts, target, method, kernel, slab_rows,
-                   split_every)
+    return _reduce(_blocks(positions, smoothing_lengths, amounts), target, method, kernel,
+                   slab_rows, split_every)
+
+
+def map_delayed(
+    chunks: Any,
+    target: Target,
+    *,
+    method: str = "snsb",
+    kernel: str = "cubic_spline",
+    slab_rows: int | None = None,
+    split_every: int = 4,
+) -> da.Array:
+    """Map delayed particle chunks onto a :class:`mapper.Target`, lazily.
+
+    As :func:`map_particles`, for chunks that the workers make themselves (read from
+    files, selected, transformed): each chunk is deposited where it was made, and only
+    the partial grids travel to be tree-summed.
+
+    Parameters
+    ----------
+    chunks : sequence of dask.delayed.Delayed
+        Each computes to a ``(positions, smoothing_lengths, amounts)`` triple: shapes
+        (n, 3), (n,) and (n,), length units, kernel support radii H, extensive amounts;
+        n may differ between chunks and be 0.
+    target : mapper.Target
+        The 3D grid or 2D projection.
+    method, kernel, slab_rows, split_every
+        As for :func:`map_particles`.
+
+    Returns
+    -------
+    dask.array.Array
+        Amount per unit volume (area), shape ``target.shape``, float64, chunked by
+        slab along axis 0. A bad chunk (NaN, mismatched lengths) raises when computed,
+        naming its index in ``chunks``.
+    """
+    if not isinstance(target, Target):
+        raise InputError(f"target must be a mapper.Target, got {type(target).__name__}")
+    chunks = list(chunks)
+    if not chunks:
+        raise InputError("chunks is empty: no particles to map")
+    for index, chunk in enumerate(chunks):
+        if not isinstance(chunk, Delayed):
+            raise InputError(
+                f"chunk {index}: expected a dask.delayed value, got {type(chunk).__name__}"
+            )
+    return _reduce(chunks, target, method, kernel, slab_rows, split_every)
 
 
 def grid(

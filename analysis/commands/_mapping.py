@@ -10,7 +10,8 @@ import numpy as np
 from sphooc.errors import InputError
 from sphooc.mapper.snsb import method_help
 
-__all__ = ["add_mapping_options", "check_mapping_options", "check_species_options", "field_of",
+__all__ = ["add_dask_options", "add_mapping_options", "check_dask_options",
+           "check_mapping_options", "check_species_options", "dask_client", "field_of",
            "parse_box", "species_of"]
 
 
@@ -47,6 +48,64 @@ def add_mapping_options(parser: argparse.ArgumentParser, default_resolution: int
     parser.add_argument("--species", default="gas",
                         help="gas (default), dm, stars, bh or a type number; types without "
                         "smoothing lengths get SPH estimates")
+
+
+def add_dask_options(parser: argparse.ArgumentParser) -> None:
+    """Add ``--scheduler`` and ``--workers``: make the map on a Dask cluster.
+
+    Parameters
+    ----------
+    parser : argparse.ArgumentParser
+        The sub-command's parser.
+    """
+    group = parser.add_argument_group(
+        "dask", "make the map on a Dask cluster: each worker reads its own rows of the files")
+    where = group.add_mutually_exclusive_group()
+    where.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                       help="address of a running Dask scheduler, e.g. tcp://host:8786 "
+                       "(its workers must see the snapshot files)")
+    where.add_argument("--workers", type=int, default=None, metavar="N",
+                       help="start a local Dask cluster of N worker processes for this run")
+
+
+def dask_client(args: argparse.Namespace) -> Any:
+    """The client of ``--scheduler`` / ``--workers`` for a ``with`` block (None: in process).
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        Parsed options (``scheduler``, ``workers``).
+
+    Returns
+    -------
+    contextlib.AbstractContextManager
+        Yields a ``distributed.Client`` (connected, or of a LocalCluster closed after
+        the block), or None without either option.
+    """
+    import contextlib
+
+    from sphooc.analysis._dask_snapshot import connected, local_cluster
+
+    if args.workers is not None:
+        return local_cluster(args.workers)
+    if args.scheduler is not None:
+        return connected(args.scheduler)
+    return contextlib.nullcontext()
+
+
+def check_dask_options(args: argparse.Namespace) -> None:
+    """Refuse a bad ``--workers`` / ``--scheduler`` before any work."""
+    if args.workers is not None and args.workers < 1:
+        raise InputError(f"--workers must be at least 1, got {args.workers}")
+    if args.scheduler is not None and not args.scheduler.strip():
+        raise InputError("--scheduler: give the scheduler's address, e.g. tcp://host:8786")
+    if args.workers is not None or args.scheduler is not None:
+        try:
+            import distributed  # noqa: F401
+        except ImportError:
+            raise InputError(
+                "--scheduler and --workers need the 'distributed' package "
+                "(pip install distributed)") from None
 
 
 def parse_box(values: list[float] | None) -> np.ndarray | None:

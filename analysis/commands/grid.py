@@ -11,9 +11,12 @@ from sphooc.analysis.commands._common import (
     load_snapshot,
 )
 from sphooc.analysis.commands._mapping import (
+    add_dask_options,
     add_mapping_options,
+    check_dask_options,
     check_mapping_options,
     check_species_options,
+    dask_client,
     species_of,
 )
 
@@ -39,6 +42,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--out", required=True, help="output: .zarr (any size), .npy or .fits")
     add_snapshot_options(parser)
     add_memory_option(parser)
+    add_dask_options(parser)
     parser.set_defaults(func=run)
 
 
@@ -60,10 +64,12 @@ def run(args: argparse.Namespace) -> int:
 
     out = check_out_option(args.out, (".zarr", ".npy", ".fits"))
     box = check_mapping_options(args, out, ndim=3)
+    check_dask_options(args)
     species = species_of(load_snapshot(args), args.species)
     check_species_options(args, species, out, ndim=3)
-    result = grid(species, args.field, resolution=args.resolution, box=box,
-                  method=args.method, kernel=args.kernel)
+    with dask_client(args) as client:
+        result = grid(species, args.field, resolution=args.resolution, box=box,
+                      method=args.method, kernel=args.kernel, client=client)
     write_map(result, out)
     if result.field == "Density" and result.mass_error == result.mass_error:
         print(f"mass on the grid vs particles in the box: {result.mass_error:+.3e} relative")

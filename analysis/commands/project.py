@@ -15,9 +15,12 @@ from sphooc.analysis.commands._common import (
 )
 from sphooc.analysis.commands._figure import add_figure_options, figure_options
 from sphooc.analysis.commands._mapping import (
+    add_dask_options,
     add_mapping_options,
+    check_dask_options,
     check_mapping_options,
     check_species_options,
+    dask_client,
     species_of,
 )
 from sphooc.errors import BadIndexError, InputError
@@ -67,6 +70,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     add_figure_options(parser)
     add_snapshot_options(parser)
     add_memory_option(parser)
+    add_dask_options(parser)
     parser.set_defaults(func=run)
 
 
@@ -89,6 +93,7 @@ def run(args: argparse.Namespace) -> int:
     out = check_out_option(args.out)
     _check_view_options(args)
     box = check_mapping_options(args, out, ndim=2)
+    check_dask_options(args)
     from sphooc import ooc
 
     figure = figure_options(args, out, (args.resolution, args.resolution),
@@ -97,10 +102,11 @@ def run(args: argparse.Namespace) -> int:
     species = species_of(snapshot, args.species)
     check_species_options(args, species, out, ndim=2)
     rotation, center, box = _halo_view(args, snapshot, species, box)
-    result = project(species, args.field, axis="z" if args.los else args.axis,
-                     resolution=args.resolution, box=box, method=args.method,
-                     kernel=args.kernel, rotation=rotation, center=center,
-                     los=args.los, up=args.up)
+    with dask_client(args) as client:
+        result = project(species, args.field, axis="z" if args.los else args.axis,
+                         resolution=args.resolution, box=box, method=args.method,
+                         kernel=args.kernel, rotation=rotation, center=center,
+                         los=args.los, up=args.up, client=client)
     write_map(result, out, **figure)
     if result.field == "Density":
         print(f"mass on the map vs particles in the box: {result.mass_error:+.3e} relative")
