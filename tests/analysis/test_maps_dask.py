@@ -302,6 +302,27 @@ def test_real_gadget4_snapshot_equals_in_process(client, shared_data):
 
 
 @pytest.mark.slow
+def test_real_halo_and_group_selections_equal_in_process(client, shared_data):
+    path = shared_data / "gadget4_lcdm_gas" / "snapshot_004.hdf5"
+    catalogue = (shared_data / "groupcats" / "gadget4_lcdm_gas_fof_subfind"
+                 / "fof_subhalo_tab_004.hdf5")
+    if not path.exists() or not catalogue.exists():
+        pytest.skip(f"{path} or {catalogue} is absent")
+    snap = sphooc.load(path, catalogue=catalogue, mean_molecular_weight=0.59)
+    names = ["Coordinates", "SmoothingLength", "Masses", "Temperature"]
+    # What the client sends: paths, datasets and units, not the 768 KiB of positions.
+    assert len(cloudpickle.dumps(plan_rows(snap.gas, names))) < 16 * 1024
+    halo = snap.halo(0).gas  # a sphere about the catalogue centre
+    group = snap.group(0).gas  # the group's rows, by catalogue offsets
+    for species in (halo, group):
+        assert len(species) > 100
+        _check_equal(maps.project(species, resolution=24, client=client),
+                     maps.project(species, resolution=24))
+        _check_equal(maps.grid(species, "Temperature", resolution=8, client=client),
+                     maps.grid(species, "Temperature", resolution=8))
+
+
+@pytest.mark.slow
 def test_real_swift_snapshot_equals_in_process(client, shared_data):
     path = shared_data / "swift_robertsflow_g32" / "g32_randB_withVP.hdf5"
     if not path.exists():
