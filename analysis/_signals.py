@@ -11,20 +11,27 @@ second: Python handles it between two pieces.
 
 from __future__ import annotations
 
+import atexit
 import contextlib
+import os
 import signal
 import sys
 from collections.abc import Callable, Iterator
 from types import FrameType
-from typing import Any
+from typing import Any, NoReturn
 
-__all__ = ["Terminated", "interrupt_exit_status", "run_interruptible", "stop_on_signals"]
+__all__ = ["Terminated", "exit_process", "interrupt_exit_status", "run_interruptible",
+           "stop_on_signals"]
 
 _SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
 
 class Terminated(KeyboardInterrupt):
     """The process was asked to stop by SIGTERM."""
+
+
+# Set by run_interruptible when a signal stopped the command (see exit_process).
+_stopped_by_signal = False
 
 
 def _handler(signum: int, _frame: FrameType | None) -> None:
@@ -85,4 +92,35 @@ def run_interruptible(command: str, func: Callable[[Any], Any], args: Any) -> in
             what = "SIGTERM" if isinstance(interrupt, Terminated) else "Ctrl-C"
             print(f"sphooc {command}: stopped by {what}; no partial output was kept",
                   file=sys.stderr)
+            global _stopped_by_signal
+            _stopped_by_signal = True
             return interrupt_exit_status(interrupt)
+
+
+def exit_process(status: int) -> NoReturn:
+    """End the process with ``status``; at once, without module teardown, after a signal.
+
+    After a normal run this is ``sys.exit(status)``. After :func:`run_interruptible`
+    stopped a command on Ctrl-C or SIGTERM, the outputs are already removed and the
+    user has the message; what is left is the interpreter's teardown of the 1600
+    modules a command imports (numba, llvmlite, astropy, scipy, ...), 1 to 2 s on a
+    busy machine, which would keep a stopped command alive past the second the user
+    expects. So the exit handlers run (memory managers delete their swap, I/O threads
+    stop: ``weakref.finalize`` and ``atexit`` callbacks), the standard streams are
+    flushed, and the process ends with ``os._exit``. Only for the console entry points,
+    never inside a caller's process (tests call :func:`sphooc.analysis.cli.main`).
+
+    Parameters
+    ----------
+    status : int
+        Exit status.
+    """
+    if not _stopped_by_signal:
+        sys.exit(status)
+    # The handlers atexit would run at a normal exit (CPython's own entry for it; the
+    # module has no public one). Their errors are reported, as at a normal exit.
+    atexit._run_exitfuncs()
+    for stream in (sys.stdout, sys.stderr):
+        with contextlib.suppress(Exception):
+            stream.flush()
+    os._exit(status)

@@ -8,10 +8,10 @@ import sys
 import traceback
 from collections.abc import Sequence
 
-from sphooc.analysis._signals import run_interruptible
+from sphooc.analysis._signals import exit_process, run_interruptible
 from sphooc.errors import SphoocError
 
-__all__ = ["build_parser", "main"]
+__all__ = ["build_parser", "console_main", "main"]
 
 # Each module defines ``add_parser(subparsers)`` which registers its sub-command and sets
 # ``func`` (a callable taking the parsed namespace, returning an exit status) as default.
@@ -94,5 +94,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 1
 
 
+def console_main() -> None:
+    """The console script ``sphooc`` and ``python -m sphooc``: :func:`main`, then exit.
+
+    A command stopped by Ctrl-C or SIGTERM exits at once after its clean-up, without the
+    interpreter's module teardown (:func:`sphooc.analysis._signals.exit_process`).
+    """
+    exit_process(main())
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    console_main()

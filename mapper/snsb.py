@@ -71,9 +71,9 @@ __all__ = [
 SCRATCH_BYTES: int = 256 * 2**20
 
 #: Bound on the work of one call of a compiled binning kernel, in kernel evaluations
-#: per thread (about 0.1 s). Python handles signals (Ctrl-C, SIGTERM) only between
-#: calls, so the particles are binned in pieces of at most this much work; a single
-#: particle is never split.
+#: (window weights for NGP/CIC/TSC) per thread (about 0.1 s). Python handles signals
+#: (Ctrl-C, SIGTERM) only between calls, so the particles are binned in pieces of at
+#: most this much work; a single particle is never split.
 PIECE_EVALUATIONS: int = 1 << 24
 
 Method = Callable[
@@ -227,14 +227,20 @@ def _window_method(name: str) -> Method:
         s_values: np.ndarray | None,
     ) -> None:
         threads = numba.get_num_threads()
+        # A window touches (order + 1)^ndim cells per particle: pieces of bounded work,
+        # as for the kernel methods, so that a signal acts between two calls.
+        step = max(1, PIECE_EVALUATIONS * threads // (order + 1) ** geometry.ndim)
+        n = pos.shape[0]
 
         def run(scratch: np.ndarray, band: tuple[int, int]) -> None:
-            if geometry.ndim == 2:
-                windows.deposit_window_2d(pos, amounts, scratch, order, *_params_2d(geometry),
-                                          band[0], band[1], threads)
-            else:
-                windows.deposit_window_3d(pos, amounts, scratch, order, *_params_3d(geometry),
-                                          band[0], band[1], threads)
+            for a in range(0, n, step) if n else ():
+                b = min(n, a + step)
+                if geometry.ndim == 2:
+                    windows.deposit_window_2d(pos[a:b], amounts[a:b], scratch, order,
+                                              *_params_2d(geometry), band[0], band[1], threads)
+                else:
+                    windows.deposit_window_3d(pos[a:b], amounts[a:b], scratch, order,
+                                              *_params_3d(geometry), band[0], band[1], threads)
 
         _accumulate(run, out, geometry, slab, threads)
 

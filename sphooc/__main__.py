@@ -1,7 +1,5 @@
 """``python -m sphooc``: the command line."""
 
-import sys
+from sphooc.analysis.cli import console_main
 
-from sphooc.analysis.cli import main
-
-sys.exit(main())
+console_main()

@@ -24,22 +24,34 @@ if when == "slab":  # the first slab of the grid is in the store
         real_write(self, *args)
         os.kill(os.getpid(), signum)
     zarr_io.ZarrGridWriter.write = write
-else:  # the first piece of the S-value kernel has run
+elif when == "piece":  # the first piece of the S-value kernel has run
     snsb.PIECE_EVALUATIONS = 1 << 10
     real_call = snsb.call_kernel
     def call(*args):
         real_call(*args)
         os.kill(os.getpid(), signum)
     snsb.call_kernel = call
+if os.environ.get("SPHOOC_TEST_CONSOLE"):  # the console entry point, as `sphooc` runs it
+    from sphooc.analysis.cli import console_main
+
+    class Teardown:  # says whether the interpreter tore its modules down
+        def __del__(self):
+            sys.stderr.write("module teardown\\n")
+
+    keep = Teardown()
+    sys.argv = ["sphooc", *sys.argv[3:]]
+    console_main()
 sys.exit(main(sys.argv[3:]))
 """
 
 
 
-def _run(tmp_path, when, signame, *argv):
+def _run(tmp_path, when, signame, *argv, console=False):
     system_tmp = tmp_path / "system-tmp"
     system_tmp.mkdir()
     env = {**os.environ, "TMPDIR": str(system_tmp)}
+    if console:
+        env["SPHOOC_TEST_CONSOLE"] = "1"
     done = subprocess.run([sys.executable, "-c", _RUN, when, signame, *map(str, argv)],
                           capture_output=True, text=True, env=env, timeout=300, check=False)
     assert list(system_tmp.iterdir()) == []  # no swap or scratch left in the temp dir
@@ -71,3 +83,28 @@ def test_ctrl_c_inside_the_s_value_kernel(snapshot, tmp_path):
         "sphooc project: stopped by Ctrl-C; no partial output was kept"]
     assert sorted(p.name for p in tmp_path.iterdir()) == ["S.hdf5"]
 
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(("signame", "status"), [("SIGTERM", 143), ("SIGINT", 130)])
+def test_console_exits_at_once_after_a_signal(snapshot, tmp_path, signame, status):
+    """The console entry point skips the module teardown after a signal (1-2 s of a
+    busy machine), but still runs the exit handlers: the swap directory is removed."""
+    swap = tmp_path / "swap"
+    swap.mkdir()
+    done = _run(tmp_path, "slab", signame, "grid", snapshot, "--resolution", "64",
+                "--memory-limit", "1MiB", "--swap-dir", swap, "--out", tmp_path / "g.zarr",
+                console=True)
+    assert done.returncode == status, done.stderr
+    what = "SIGTERM" if signame == "SIGTERM" else "Ctrl-C"
+    assert done.stderr.strip().splitlines() == [
+        f"sphooc grid: stopped by {what}; no partial output was kept"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["S.hdf5", "swap"]
+    assert list(swap.iterdir()) == []
+
+
+@pytest.mark.slow
+def test_console_tears_down_normally_without_a_signal(snapshot, tmp_path):
+    done = _run(tmp_path, "none", "SIGINT", "info", snapshot, console=True)
+    assert done.returncode == 0, done.stderr
+    assert done.stderr.strip().splitlines()[-1] == "module teardown"

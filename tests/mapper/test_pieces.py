@@ -64,3 +64,30 @@ def test_ctrl_c_during_a_piece_stops_before_the_next(monkeypatch):
     with pytest.raises(KeyboardInterrupt):
         mapper.grid(pos, hsml, masses, box=BOX, shape=24)
     assert len(calls) == 1 and calls[0] < len(pos)
+
+
+@pytest.mark.parametrize("method", ["ngp", "cic", "tsc"])
+def test_windows_run_in_bounded_pieces(monkeypatch, method):
+    from sphooc.mapper import windows
+
+    pos, hsml, masses = _particles(3000)
+    whole = mapper.grid(pos, hsml, masses, box=BOX, shape=24, method=method)
+    whole_image = mapper.project(pos, hsml, masses, box=BOX, shape=24, axis=2, method=method)
+    sizes = []
+    for name in ("deposit_window_2d", "deposit_window_3d"):
+        real = getattr(windows, name)
+
+        def counted(pos, *args, real=real):
+            sizes.append(len(pos))
+            real(pos, *args)
+
+        monkeypatch.setattr(windows, name, counted)
+    monkeypatch.setattr(snsb, "PIECE_EVALUATIONS", 500)
+    cut = mapper.grid(pos, hsml, masses, box=BOX, shape=24, method=method)
+    cut_image = mapper.project(pos, hsml, masses, box=BOX, shape=24, axis=2, method=method)
+    order = {"ngp": 0, "cic": 1, "tsc": 2}[method]
+    threads = snsb.numba.get_num_threads()
+    assert len(sizes) > 2
+    assert max(sizes) * (order + 1) ** 2 <= 500 * threads  # the 2-D bound, the looser
+    assert np.max(np.abs(cut - whole)) <= 1e-12 * np.max(whole)
+    assert np.max(np.abs(cut_image - whole_image)) <= 1e-12 * np.max(whole_image)
