@@ -282,6 +282,7 @@ def map_rows(
     amounts: Sequence[str],
     n_values: int,
     manager: Any = None,
+    **options: Any,
 ) -> tuple[list[Any], list[Any]]:
     """Maps of the particles that ``function`` gives per row range, made on the workers.
 
@@ -306,6 +307,8 @@ def map_rows(
     manager : ooc.MemoryManager, optional
         Manager of the results (the process default when omitted): one block when the
         grid fits its budget, else slabs, as :func:`mapper.map_chunks` returns them.
+    **options
+        Further options of :func:`mapper.distributed.map_delayed`.
 
     Returns
     -------
@@ -329,7 +332,7 @@ def map_rows(
     slabs = []
     for k in range(n_amounts):
         mapped = map_delayed([pick(t, 2 + k) for t in tasks], target, method=method,
-                             kernel=kernel, slab_rows=slab_rows)
+                             kernel=kernel, slab_rows=slab_rows, **options)
         slabs.append(list(mapped.to_delayed().ravel()))
     sums = [dask.delayed(sum, pure=True)([item(t, 2 + n_amounts + j) for t in tasks])
             for j in range(n_values)]
@@ -368,6 +371,23 @@ def _connect(address: str) -> Any:
         raise InputError(f"scheduler address {address!r}: {error}") from None
 
 
+def _with_workers(client: Any, where: str) -> Any:
+    # A scheduler without workers would leave every task waiting: wait for one, a while.
+    import dask
+
+    if client.nthreads():
+        return client
+    timeout = dask.config.get("distributed.comm.timeouts.connect")
+    try:
+        client.wait_for_workers(1, timeout=timeout)
+    except TimeoutError:
+        raise TimeoutError(
+            f"the Dask scheduler {where} has no workers (none joined within {timeout}; "
+            "the timeout is dask's distributed.comm.timeouts.connect)"
+        ) from None
+    return client
+
+
 @contextlib.contextmanager
 def connected(client: Any) -> Iterator[Any]:
     """The ``client=`` of a map as a live ``distributed.Client`` (None stays None).
@@ -386,8 +406,9 @@ def connected(client: Any) -> Iterator[Any]:
     Raises
     ------
     TimeoutError
-        When no scheduler answers at the address within dask's connect timeout
-        (``distributed.comm.timeouts.connect``, 30 s by default), naming the address.
+        When no scheduler answers at the address, or no worker joins it, within dask's
+        connect timeout (``distributed.comm.timeouts.connect``, 30 s by default),
+        naming the address.
     sphooc.errors.InputError
         When ``client`` is neither a client nor an address.
     """
@@ -397,7 +418,7 @@ def connected(client: Any) -> Iterator[Any]:
     if isinstance(client, str):
         live = _connect(client)
         try:
-            yield live
+            yield _with_workers(live, f"at {client!r}")
         finally:
             live.close()
         return
@@ -406,7 +427,7 @@ def connected(client: Any) -> Iterator[Any]:
             "client must be a distributed.Client or a scheduler address such as "
             f"'tcp://host:8786', got {type(client).__name__}"
         )
-    yield client
+    yield _with_workers(client, f"of {client!r}")
 
 
 @contextlib.contextmanager

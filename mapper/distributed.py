@@ -155,18 +155,12 @@ def _aligned(positions: Any, smoothing_lengths: Any, amounts: Any) -> tuple[da.A
 
 
 def _partial_of_chunk(
-    index: int,
-    chunk: tuple[np.ndarray, np.ndarray, np.ndarray],
-    rows: tuple[int, int],
-    slab_rows: int,
-    target: Target,
-    method: str,
-    kernel: str,
+    index: int, chunk: tuple[np.ndarray, np.ndarray, np.ndarray], *options: Any
 ) -> np.ndarray:
-    # A delayed chunk arrives as one (positions, smoothing_lengths, amounts) value.
+    # A delayed chunk arrives as one (positions, smoothing_lengths, amounts) value;
+    # ``options`` are _partial's arguments after the particles.
     positions, smoothing_lengths, amounts = chunk
-    return _partial(index, positions, smoothing_lengths, amounts, rows, slab_rows, target,
-                    method, kernel)
+    return _partial(index, positions, smoothing_lengths, amounts, *options)
 
 
 def _reduce(
@@ -191,10 +185,10 @@ def _reduce(
     slabs = []
     for s in range(layout.n_slabs):
         bounds = layout.bounds(s)
+        options = (bounds, rows, target, method, kernel)
         parts = [
-            partial(b, *block, bounds, rows, target, method, kernel)
-            if isinstance(block, tuple)
-            else partial_of_chunk(b, block, bounds, rows, target, method, kernel)
+            partial(b, *block, *options) if isinstance(block, tuple)
+            else partial_of_chunk(b, block, *options)
             for b, block in enumerate(blocks)
         ]
         total = _tree_sum(parts, split_every)

@@ -173,6 +173,18 @@ def test_an_unreachable_scheduler_times_out_naming_its_address(gadget4):
         maps.project(sphooc.load(gadget4).gas, resolution=8, client=address)
 
 
+def test_a_scheduler_without_workers_times_out_saying_so(gadget4):
+    import dask
+
+    with distributed.LocalCluster(n_workers=0, processes=False, dashboard_address=None,
+                                  scheduler_kwargs={"dashboard": False,
+                                                    "dashboard_address": "127.0.0.1:0"}
+                                  ) as cluster, \
+            dask.config.set({"distributed.comm.timeouts.connect": "1s"}), \
+            pytest.raises(TimeoutError, match="has no workers"):
+        maps.grid(sphooc.load(gadget4).gas, resolution=4, client=cluster.scheduler_address)
+
+
 def test_the_cli_refuses_bad_dask_options(gadget4, tmp_path, capsys):
     assert main(["project", str(gadget4), "--workers", "0", "--out",
                  str(tmp_path / "m.npy")]) == 1
