@@ -623,7 +623,8 @@ def project(
         Make the map on a Dask cluster: a client, or a scheduler address
         (``"tcp://host:8786"``, connected to for this call). Each worker reads its own
         row ranges of the snapshot file(s), applies the selection and deposits them;
-        only partial maps travel. The result equals the in-process one to rounding.
+        only partial maps travel. The result equals the in-process one to rounding
+        (no progress bar is shown there).
         Selections by region, field expression or catalogue rows work; fields made in
         this process (SPH estimates) and custom filters are refused with an
         :class:`sphooc.errors.InputError`.
