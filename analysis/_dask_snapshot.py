@@ -437,19 +437,26 @@ def local_cluster(workers: int) -> Iterator[Any]:
     Parameters
     ----------
     workers : int
-        Worker processes, one thread each.
+        Worker processes, one thread each; each runs its numba kernels on its share
+        of this machine's cores (``NUMBA_NUM_THREADS``), so that they do not
+        oversubscribe them.
 
     Yields
     ------
     distributed.Client
         The client.
     """
+    import os
+
     from distributed import Client, LocalCluster
 
     if int(workers) < 1:
         raise InputError(f"workers must be >= 1, got {workers}")
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (
+        os.cpu_count() or 1)
+    share = str(max(1, cores // int(workers)))
     with LocalCluster(n_workers=int(workers), threads_per_worker=1, processes=True,
-                      dashboard_address=None,
+                      dashboard_address=None, env={"NUMBA_NUM_THREADS": share},
                       scheduler_kwargs={"dashboard": False,
                                         "dashboard_address": "127.0.0.1:0"}) as cluster, \
             Client(cluster, set_as_default=False) as client:

@@ -7,6 +7,8 @@ real Gadget-4 and SWIFT snapshots of ``../shared/data``.
 
 from __future__ import annotations
 
+import contextlib
+import os
 import socket
 from pathlib import Path
 
@@ -23,7 +25,7 @@ from _snapfiles import (
 
 import sphooc
 from sphooc import ooc
-from sphooc.analysis import Sphere, maps
+from sphooc.analysis import Sphere, _dask_snapshot, maps
 from sphooc.analysis._dask_snapshot import plan_rows, row_ranges, rows_view
 from sphooc.analysis._halo_select import RowFilter
 from sphooc.analysis.cli import main
@@ -361,12 +363,27 @@ def test_the_cli_maps_on_a_scheduler(client, gadget4, tmp_path, capsys):
 
 
 @pytest.mark.slow
-def test_the_cli_starts_and_closes_a_local_cluster(gadget4, tmp_path, capsys):
+def test_the_cli_starts_and_closes_a_local_cluster(gadget4, tmp_path, capsys, monkeypatch):
+    started = {}
+    start = _dask_snapshot.local_cluster
+
+    @contextlib.contextmanager
+    def recorded(workers):
+        with start(workers) as client:
+            started["client"] = client
+            started["threads"] = client.run(lambda: os.environ.get("NUMBA_NUM_THREADS"))
+            yield client
+
+    monkeypatch.setattr(_dask_snapshot, "local_cluster", recorded)
     # Worker processes: the plan, the derived Temperature and the tasks travel pickled.
     out = tmp_path / "grid.npy"
     assert main(["grid", str(gadget4), "--resolution", "8", "--field", "Temperature",
                  "--workers", "2", "--out", str(out)]) == 0
     assert "wrote" in capsys.readouterr().out
+    assert started["client"].status == "closed"
+    # Two workers share the cores: their kernels do not oversubscribe them.
+    share = str(max(1, len(os.sched_getaffinity(0)) // 2))
+    assert list(started["threads"].values()) == [share, share]
     expected = maps.grid(sphooc.load(gadget4).gas, "Temperature", resolution=8)
     assert np.abs(np.load(out) - expected.to_numpy()).max() <= (
         TOLERANCE * np.abs(expected.to_numpy()).max())
