@@ -16,6 +16,7 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import itertools
+import logging
 import math
 from collections.abc import Callable, Iterator, Sequence
 from typing import Any
@@ -455,8 +456,10 @@ def local_cluster(workers: int) -> Iterator[Any]:
     cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (
         os.cpu_count() or 1)
     share = str(max(1, cores // int(workers)))
+    # Only errors of the cluster's own logs reach stderr (not its shutdown chatter).
     with LocalCluster(n_workers=int(workers), threads_per_worker=1, processes=True,
                       dashboard_address=None, env={"NUMBA_NUM_THREADS": share},
+                      silence_logs=logging.ERROR,
                       scheduler_kwargs={"dashboard": False,
                                         "dashboard_address": "127.0.0.1:0"}) as cluster, \
             Client(cluster, set_as_default=False) as client:
