@@ -422,6 +422,8 @@ def _mapped(
     rotation: np.ndarray | None = None,
     center: Any = None,
     client: Any = None,
+    levels: int | str = "auto",
+    tolerance: float = 1e-3,
 ) -> Map:
     # On Dask the workers count a selection (below); here it is counted in place.
     n_particles = None if client is not None else len(species)
@@ -462,7 +464,7 @@ def _mapped(
 
     def run(chunks: Iterator[tuple[np.ndarray, np.ndarray, np.ndarray]]) -> Any:
         return map_chunks(chunks, target, method=method, kernel=kernel_name, manager=manager,
-                          progress=progress)
+                          progress=progress, levels=levels, tolerance=tolerance)
     length = _unit_of(species, "Coordinates")
     mass = _unit_of(species, "Masses")
     per_cell = length ** ndim
@@ -482,7 +484,7 @@ def _mapped(
         maps, (mass_in_region[0],) = _dask_snapshot.map_rows(
             client, plan, rows, target, method=method, kernel=kernel_name,
             amounts=["Masses"] if is_density else ["Masses", f"Masses * {field_name}"],
-            n_values=1, manager=manager)
+            n_values=1, manager=manager, levels=levels, tolerance=tolerance)
         total, weighted = maps[0], None if is_density else maps[1]
     if is_density:
         code_unit = (mass / per_cell).decompose()
@@ -574,6 +576,8 @@ def project(
     up: Any = None,
     center: Any = None,
     client: Any = None,
+    levels: int | str = "auto",
+    tolerance: float = 1e-3,
 ) -> Map:
     """Project a field of one particle type along an axis, streaming the particles.
 
@@ -628,6 +632,12 @@ def project(
         Selections by region, field expression or catalogue rows work; fields made in
         this process (SPH estimates) and custom filters are refused with an
         :class:`sphooc.errors.InputError`.
+    levels : int or "auto"
+        Grid levels of the kernel methods (see :func:`mapper.grid`): ``1`` is the
+        exact single-level map, ``"auto"`` deposits large kernels on coarser levels
+        (bounded cost per particle, exact mass).
+    tolerance : float
+        Target relative L1 difference from the single-level map (default 1e-3).
 
     Returns
     -------
@@ -648,7 +658,8 @@ def project(
     with connected(client) as live:
         return _mapped(species, field, axis=_parse_axis(axis), resolution=resolution,
                        box=box, method=method, kernel=kernel, manager=manager,
-                       progress=progress, rotation=rotation, center=center, client=live)
+                       progress=progress, rotation=rotation, center=center, client=live,
+                       levels=levels, tolerance=tolerance)
 
 
 def _rotation_of(rotation: Any, los: Any, up: Any, axis: Any) -> np.ndarray | None:
@@ -675,6 +686,8 @@ def grid(
     manager: Any = None,
     progress: bool | None = None,
     client: Any = None,
+    levels: int | str = "auto",
+    tolerance: float = 1e-3,
 ) -> Map:
     """Grid a field of one particle type in 3D, streaming the particles.
 
@@ -686,7 +699,7 @@ def grid(
         ``"Density"`` for mass per volume, any other field for its mass-weighted mean.
     resolution : int or (int, int, int)
         Cells per axis.
-    box, method, kernel, manager, progress, client
+    box, method, kernel, manager, progress, client, levels, tolerance
         As for :func:`project` (on Dask, a grid larger than the budget is gathered
         slab by slab).
 
@@ -702,7 +715,7 @@ def grid(
     with connected(client) as live:
         return _mapped(species, field, axis=None, resolution=resolution, box=box,
                        method=method, kernel=kernel, manager=manager, progress=progress,
-                       client=live)
+                       client=live, levels=levels, tolerance=tolerance)
 
 
 def slice(

@@ -8,6 +8,7 @@ import numpy as np
 
 from sphooc.errors import InputError
 from sphooc.mapper._checks import check_kernel, check_particles
+from sphooc.mapper.multilevel import DEFAULT_TOLERANCE
 from sphooc.mapper.snsb import (
     check_method,
     cut_and_counted,
@@ -39,12 +40,16 @@ def _deposit_pair(
     method: str,
     kernel: str,
     s_always: bool,
+    levels: int | str,
+    tolerance: float,
 ) -> tuple[np.ndarray, np.ndarray | None]:
-    # One or two deposits of the same particles, sharing the S values of SNSB.
+    # One or two deposits of the same particles, sharing the S values of single-level
+    # SNSB (multi-level deposits compute theirs on each level, at bounded cost).
     s = None
-    if method == "snsb" and (second is not None or s_always):
+    if method == "snsb" and levels == 1 and (second is not None or s_always):
         s = s_values_checked(pos, hsml, target, kernel)
-    options = {"method": method, "kernel": kernel, "s_values": s}
+    options = {"method": method, "kernel": kernel, "s_values": s, "levels": levels,
+               "tolerance": tolerance}
     result = deposit_checked(pos, hsml, first, np.zeros(target.shape), target, **options)
     if second is None:
         return result, None
@@ -61,6 +66,8 @@ def map_particles(
     kernel: str = "cubic_spline",
     normalise: bool = False,
     volumes: np.ndarray | None = None,
+    levels: int | str = "auto",
+    tolerance: float = DEFAULT_TOLERANCE,
 ) -> np.ndarray:
     """Bin SPH particles onto a :class:`mapper.Target`: a 3D grid or a 2D projection.
 
@@ -69,6 +76,8 @@ def map_particles(
     Parameters
     ----------
     positions, smoothing_lengths, amounts, method, kernel, normalise, volumes
+        As for :func:`grid`.
+    levels, tolerance
         As for :func:`grid`.
     target : mapper.Target
         The grid or projection (box, shape, axis, periodic, rotation).
@@ -89,7 +98,8 @@ def map_particles(
         raise InputError("volumes are only used with normalise=True")
     pos, hsml, arrays = check_particles(positions, smoothing_lengths, extra)
     result, unity = _deposit_pair(target.view(pos), hsml, arrays["amounts"],
-                                  arrays.get("volumes"), target, method, kernel, s_always=False)
+                                  arrays.get("volumes"), target, method, kernel, s_always=False,
+                                  levels=levels, tolerance=tolerance)
     return result if unity is None else _ratio(result, unity)
 
 
@@ -112,6 +122,8 @@ def grid(
     periodic: bool = False,
     normalise: bool = False,
     volumes: np.ndarray | None = None,
+    levels: int | str = "auto",
+    tolerance: float = DEFAULT_TOLERANCE,
 ) -> np.ndarray:
     """Bin SPH particles onto a regular 3D grid.
 
@@ -140,6 +152,15 @@ def grid(
         are zero.
     volumes : array_like, shape (N,), optional
         Particle volumes ``m_j / rho_j`` for ``normalise=True``.
+    levels : int or "auto"
+        Grid levels of the ``"snsb"``, ``"sph"`` and ``"broadened"`` maps
+        (:mod:`mapper.multilevel`): a particle whose support spans many cells is
+        deposited on a coarser level and carried down exactly in mass, so its cost is
+        bounded. ``1``: the exact single-level map; ``"auto"`` (default): as many
+        levels as useful; an int: at most that many.
+    tolerance : float
+        Target relative L1 difference of the multi-level map from the single-level
+        one (default 1e-3); larger is faster.
 
     Returns
     -------
@@ -155,7 +176,8 @@ def grid(
     """
     return map_particles(positions, smoothing_lengths, amounts,
                          Target.grid(box, shape, periodic=periodic), method=method,
-                         kernel=kernel, normalise=normalise, volumes=volumes)
+                         kernel=kernel, normalise=normalise, volumes=volumes, levels=levels,
+                         tolerance=tolerance)
 
 
 def project(
@@ -171,6 +193,8 @@ def project(
     periodic: bool = False,
     normalise: bool = False,
     volumes: np.ndarray | None = None,
+    levels: int | str = "auto",
+    tolerance: float = DEFAULT_TOLERANCE,
 ) -> np.ndarray:
     """Project SPH particles along ``axis`` onto a 2D map with projected kernels.
 
@@ -182,6 +206,8 @@ def project(
     ----------
     positions, smoothing_lengths, amounts, box, method, kernel, periodic, normalise, volumes
         As for :func:`grid`; with ``normalise`` the result is a column-weighted mean.
+    levels, tolerance
+        As for :func:`grid`.
     shape : int or (int, int)
         Pixels along the two remaining axes, in increasing axis order.
     axis : int
@@ -200,7 +226,8 @@ def project(
     """
     return map_particles(positions, smoothing_lengths, amounts,
                          Target.projection(box, shape, axis=axis, periodic=periodic),
-                         method=method, kernel=kernel, normalise=normalise, volumes=volumes)
+                         method=method, kernel=kernel, normalise=normalise, volumes=volumes,
+                         levels=levels, tolerance=tolerance)
 
 
 def weighted_map(
@@ -212,6 +239,8 @@ def weighted_map(
     *,
     method: str = "snsb",
     kernel: str = "cubic_spline",
+    levels: int | str = "auto",
+    tolerance: float = DEFAULT_TOLERANCE,
 ) -> np.ndarray:
     """Weighted mean of an intensive quantity on a :class:`mapper.Target`.
 
@@ -221,6 +250,8 @@ def weighted_map(
     ----------
     positions, smoothing_lengths, weights, values, method, kernel
         As for :func:`weighted_grid`.
+    levels, tolerance
+        As for :func:`grid`.
     target : mapper.Target
         The grid or projection.
 
@@ -236,7 +267,7 @@ def weighted_map(
     kernel = check_kernel(kernel)
     numerator, denominator = _deposit_pair(
         target.view(pos), hsml, arrays["weights"] * arrays["values"], arrays["weights"],
-        target, method, kernel, s_always=True,
+        target, method, kernel, s_always=True, levels=levels, tolerance=tolerance,
     )  # fmt: skip
     return _ratio(numerator, denominator)
 
@@ -252,6 +283,8 @@ def weighted_grid(
     method: str = "snsb",
     kernel: str = "cubic_spline",
     periodic: bool = False,
+    levels: int | str = "auto",
+    tolerance: float = DEFAULT_TOLERANCE,
 ) -> np.ndarray:
     """Weighted mean of an intensive quantity on a 3D grid.
 
@@ -261,7 +294,7 @@ def weighted_grid(
 
     Parameters
     ----------
-    positions, smoothing_lengths, box, shape, method, kernel, periodic
+    positions, smoothing_lengths, box, shape, method, kernel, periodic, levels, tolerance
         As for :func:`grid`.
     weights : array_like, shape (N,)
         Per-particle weights (e.g. masses), finite.
@@ -276,7 +309,7 @@ def weighted_grid(
     """
     return weighted_map(positions, smoothing_lengths, weights, values,
                         Target.grid(box, shape, periodic=periodic), method=method,
-                        kernel=kernel)
+                        kernel=kernel, levels=levels, tolerance=tolerance)
 
 
 def weighted_project(
@@ -291,6 +324,8 @@ def weighted_project(
     method: str = "snsb",
     kernel: str = "cubic_spline",
     periodic: bool = False,
+    levels: int | str = "auto",
+    tolerance: float = DEFAULT_TOLERANCE,
 ) -> np.ndarray:
     """Weighted mean of an intensive quantity along the line of sight (2D map).
 
@@ -304,7 +339,7 @@ def weighted_project(
     """
     return weighted_map(positions, smoothing_lengths, weights, values,
                         Target.projection(box, shape, axis=axis, periodic=periodic),
-                        method=method, kernel=kernel)
+                        method=method, kernel=kernel, levels=levels, tolerance=tolerance)
 
 
 def s_values(

@@ -37,7 +37,7 @@ from dask.delayed import Delayed
 
 from sphooc import ooc
 from sphooc.errors import InputError
-from sphooc.mapper import snsb
+from sphooc.mapper import multilevel, snsb
 from sphooc.mapper._checks import check_kernel
 from sphooc.mapper._chunks import validate_chunk
 from sphooc.mapper._slabs import SlabLayout, row_work, slab_members
@@ -83,17 +83,29 @@ def _partial(
     target: Target,
     method: str,
     kernel: str,
-) -> np.ndarray:
+    levels: int | None = 1,
+    tolerance: float = multilevel.DEFAULT_TOLERANCE,
+) -> list[np.ndarray]:
+    # One block's contribution to one slab: the slab's rows (target-grid particles),
+    # then the raw coarse-lattice rows of every coarse level; all are summed over
+    # blocks before the coarse levels are carried down (_finish), as in core.
     pos, hsml, amount = validate_chunk(index, (positions, smoothing_lengths, amounts))
     pos = target.view(pos)
     geometry = target.geometry
+    plan = multilevel.make_plan(geometry, method, levels, tolerance, kernel)
     out = np.zeros((rows[1] - rows[0], *geometry.shape[1:]))
+    level = np.zeros(pos.shape[0], dtype=np.int64)
+    if plan is not None:
+        level = plan.levels_of(pos, hsml)
     if rows != (0, geometry.shape[0]):
-        # Only the particles whose support overlaps this slab.
+        # Only the particles whose support (and coarse stencils) overlap this slab.
+        reach = snsb.support_reach(hsml, method, np.asarray(geometry.cell))
+        if plan is not None:
+            reach = np.where(level > 0, plan.reach(hsml, level), reach)
         layout = SlabLayout(geometry.shape[0], slab_rows)
         offsets, members = slab_members(
             pos[:, geometry.axes[0]],
-            snsb.support_reach(hsml, method, np.asarray(geometry.cell)),
+            reach,
             origin=geometry.lower[0],
             cell=geometry.cell[0],
             layout=layout,
@@ -102,8 +114,21 @@ def _partial(
         slab = rows[0] // slab_rows
         index_in_slab = members[offsets[slab] : offsets[slab + 1]]
         pos, hsml, amount = pos[index_in_slab], hsml[index_in_slab], amount[index_in_slab]
-    snsb.deposit_checked(pos, hsml, amount, out, target, method=method, kernel=kernel, slab=rows)
-    return out
+        level = level[index_in_slab]
+    fine = np.flatnonzero(level == 0)
+    snsb.deposit_checked(pos[fine], hsml[fine], amount[fine], out, target, method=method,
+                         kernel=kernel, slab=rows)
+    fields = [out]
+    for lev in range(1, 0 if plan is None else plan.max_level + 1):
+        lattice = plan.lattice(lev)
+        r0, r1, _ = plan.coarse_rows(lattice, rows)
+        field = np.zeros((max(r1 - r0, 0), *lattice.geometry.shape[1:]))
+        members = np.flatnonzero(level == lev)
+        if members.size and r1 > r0:
+            plan.deposit_coarse(lattice, pos[members], hsml[members], amount[members], kernel,
+                                field, (r0, r1))
+        fields.append(field)
+    return fields
 
 
 def _add(*parts: np.ndarray) -> np.ndarray:
@@ -113,10 +138,36 @@ def _add(*parts: np.ndarray) -> np.ndarray:
     return total
 
 
-def _tree_sum(parts: list[Any], split_every: int) -> Any:
+def _add_fields(*parts: list[np.ndarray]) -> list[np.ndarray]:
+    # The sum of partials that are lists of arrays (a slab and its coarse levels).
+    return [_add(*fields) for fields in zip(*parts, strict=True)]
+
+
+def _finish(
+    fields: list[np.ndarray],
+    rows: tuple[int, int],
+    target: Target,
+    method: str,
+    kernel: str,
+    levels: int | None,
+    tolerance: float,
+) -> np.ndarray:
+    # Carry the summed coarse levels down into the slab.
+    out = fields[0]
+    plan = multilevel.make_plan(target.geometry, method, levels, tolerance, kernel)
+    if plan is not None:
+        coarse = {}
+        for lev, field in enumerate(fields[1:], start=1):
+            if field.size and field.any():
+                coarse[lev] = (field, plan.coarse_rows(plan.lattice(lev), rows))
+        plan.finish(out, rows, coarse)
+    return out
+
+
+def _tree_sum(parts: list[Any], split_every: int, add: Any = _add) -> Any:
     while len(parts) > 1:
         parts = [
-            dask.delayed(_add, pure=True)(*parts[i : i + split_every])
+            dask.delayed(add, pure=True)(*parts[i : i + split_every])
             for i in range(0, len(parts), split_every)
         ]
     return parts[0]
@@ -156,7 +207,7 @@ def _aligned(positions: Any, smoothing_lengths: Any, amounts: Any) -> tuple[da.A
 
 def _partial_of_chunk(
     index: int, chunk: tuple[np.ndarray, np.ndarray, np.ndarray], *options: Any
-) -> np.ndarray:
+) -> list[np.ndarray]:
     # A delayed chunk arrives as one (positions, smoothing_lengths, amounts) value;
     # ``options`` are _partial's arguments after the particles.
     positions, smoothing_lengths, amounts = chunk
@@ -170,10 +221,14 @@ def _reduce(
     kernel: str,
     slab_rows: int | None,
     split_every: int,
+    levels: int | str = "auto",
+    tolerance: float = multilevel.DEFAULT_TOLERANCE,
 ) -> da.Array:
     # ``blocks``: per particle block, a triple of delayed arrays or one delayed triple.
     method = snsb.check_method(method, streaming=True)
     kernel = check_kernel(kernel)
+    level_count = multilevel.check_levels(levels)
+    tolerance = multilevel.check_tolerance(tolerance)
     geometry = target.geometry
     if split_every < 2:
         raise InputError(f"split_every must be >= 2, got {split_every}")
@@ -185,13 +240,15 @@ def _reduce(
     slabs = []
     for s in range(layout.n_slabs):
         bounds = layout.bounds(s)
-        options = (bounds, rows, target, method, kernel)
+        options = (bounds, rows, target, method, kernel, level_count, tolerance)
         parts = [
             partial(b, *block, *options) if isinstance(block, tuple)
             else partial_of_chunk(b, block, *options)
             for b, block in enumerate(blocks)
         ]
-        total = _tree_sum(parts, split_every)
+        total = dask.delayed(_finish, pure=True)(_tree_sum(parts, split_every, _add_fields),
+                                                 bounds, target, method, kernel, level_count,
+                                                 tolerance)
         slab_shape = (bounds[1] - bounds[0], *geometry.shape[1:])
         slabs.append(da.from_delayed(total, shape=slab_shape, dtype=np.float64))
     return slabs[0] if len(slabs) == 1 else da.concatenate(slabs, axis=0)
@@ -207,6 +264,8 @@ def map_particles(
     kernel: str = "cubic_spline",
     slab_rows: int | None = None,
     split_every: int = 4,
+    levels: int | str = "auto",
+    tolerance: float = multilevel.DEFAULT_TOLERANCE,
 ) -> da.Array:
     """Map dask particle arrays onto a :class:`mapper.Target`, lazily.
 
@@ -231,6 +290,9 @@ def map_particles(
         holds one slab, not the whole grid (for grids larger than a worker's memory).
     split_every : int
         Fan-in of the tree sum of partial grids.
+    levels, tolerance
+        As for :func:`mapper.grid`. The partials carry the coarse levels' deposits,
+        carried down once after the sum.
 
     Returns
     -------
@@ -242,7 +304,7 @@ def map_particles(
     if not isinstance(target, Target):
         raise InputError(f"target must be a mapper.Target, got {type(target).__name__}")
     return _reduce(_blocks(positions, smoothing_lengths, amounts), target, method, kernel,
-                   slab_rows, split_every)
+                   slab_rows, split_every, levels, tolerance)
 
 
 def map_delayed(
@@ -253,6 +315,8 @@ def map_delayed(
     kernel: str = "cubic_spline",
     slab_rows: int | None = None,
     split_every: int = 4,
+    levels: int | str = "auto",
+    tolerance: float = multilevel.DEFAULT_TOLERANCE,
 ) -> da.Array:
     """Map delayed particle chunks onto a :class:`mapper.Target`, lazily.
 
@@ -268,7 +332,7 @@ def map_delayed(
         n may differ between chunks and be 0.
     target : mapper.Target
         The 3D grid or 2D projection.
-    method, kernel, slab_rows, split_every
+    method, kernel, slab_rows, split_every, levels, tolerance
         As for :func:`map_particles`.
 
     Returns
@@ -288,7 +352,7 @@ def map_delayed(
             raise InputError(
                 f"chunk {index}: expected a dask.delayed value, got {type(chunk).__name__}"
             )
-    return _reduce(chunks, target, method, kernel, slab_rows, split_every)
+    return _reduce(chunks, target, method, kernel, slab_rows, split_every, levels, tolerance)
 
 
 def grid(
@@ -303,6 +367,8 @@ def grid(
     periodic: bool = False,
     slab_rows: int | None = None,
     split_every: int = 4,
+    levels: int | str = "auto",
+    tolerance: float = multilevel.DEFAULT_TOLERANCE,
 ) -> da.Array:
     """3D grid of dask particle arrays, lazily, as :func:`mapper.grid` computes it.
 
@@ -310,8 +376,8 @@ def grid(
 
     Parameters
     ----------
-    positions, smoothing_lengths, amounts, method, kernel, slab_rows, split_every
-        As for :func:`map_particles`.
+    positions, smoothing_lengths, amounts, method, kernel, slab_rows, split_every, levels
+        As for :func:`map_particles` (and ``tolerance``).
     box, shape, periodic
         As for :func:`mapper.grid`.
 
@@ -322,7 +388,8 @@ def grid(
     """
     return map_particles(positions, smoothing_lengths, amounts,
                          Target.grid(box, shape, periodic=periodic), method=method,
-                         kernel=kernel, slab_rows=slab_rows, split_every=split_every)
+                         kernel=kernel, slab_rows=slab_rows, split_every=split_every,
+                         levels=levels, tolerance=tolerance)
 
 
 def project(
@@ -338,6 +405,8 @@ def project(
     periodic: bool = False,
     slab_rows: int | None = None,
     split_every: int = 4,
+    levels: int | str = "auto",
+    tolerance: float = multilevel.DEFAULT_TOLERANCE,
 ) -> da.Array:
     """Native-2D projection of dask particle arrays, as :func:`mapper.project`.
 
@@ -345,8 +414,8 @@ def project(
 
     Parameters
     ----------
-    positions, smoothing_lengths, amounts, method, kernel, slab_rows, split_every
-        As for :func:`map_particles`.
+    positions, smoothing_lengths, amounts, method, kernel, slab_rows, split_every, levels
+        As for :func:`map_particles` (and ``tolerance``).
     box, shape, axis, periodic
         As for :func:`mapper.project` (``shape`` has 2 entries).
 
@@ -358,7 +427,7 @@ def project(
     return map_particles(positions, smoothing_lengths, amounts,
                          Target.projection(box, shape, axis=axis, periodic=periodic),
                          method=method, kernel=kernel, slab_rows=slab_rows,
-                         split_every=split_every)
+                         split_every=split_every, levels=levels, tolerance=tolerance)
 
 
 # -- one out-of-core gridder per part of the rows --------------------------------------
@@ -585,6 +654,8 @@ def map_to_zarr(
     overwrite: bool = False,
     balance: bool = True,
     attributes: dict[str, Any] | None = None,
+    levels: int | str = "auto",
+    tolerance: float = multilevel.DEFAULT_TOLERANCE,
 ) -> Path:
     """Map dask particle arrays onto a :class:`mapper.Target`, in parts, into zarr.
 
@@ -601,6 +672,8 @@ def map_to_zarr(
         As for :func:`grid_to_zarr`.
     attributes : dict, optional
         Extra JSON attributes of the store.
+    levels, tolerance
+        As for :func:`mapper.grid` (stored with the grid).
 
     Returns
     -------
@@ -613,6 +686,8 @@ def map_to_zarr(
         "target": target,
         "method": snsb.check_method(method, streaming=True),
         "kernel": check_kernel(kernel),
+        "levels": "auto" if multilevel.check_levels(levels) is None else int(levels),
+        "tolerance": multilevel.check_tolerance(tolerance),
     }
     geometry = target.geometry
     budget = ooc.parse_size(worker_budget, "worker_budget")
@@ -635,6 +710,7 @@ def map_to_zarr(
     else:
         bounds = equal_part_rows(n0, chunks[0], int(parts))
     meta = {**store_attributes(target, options["method"], options["kernel"]),
+            "levels": options["levels"], "tolerance": options["tolerance"],
             **(attributes or {})}
     # Absolute, so that workers with another working directory find the store.
     path = Path(path).absolute()
@@ -674,6 +750,8 @@ def grid_to_zarr(
     overwrite: bool = False,
     balance: bool = True,
     attributes: dict[str, Any] | None = None,
+    levels: int | str = "auto",
+    tolerance: float = multilevel.DEFAULT_TOLERANCE,
 ) -> Path:
     """3D grid of dask particle arrays, out of core in parts, written to a zarr store.
 
@@ -729,6 +807,8 @@ def grid_to_zarr(
         rows. Boundaries are multiples of the zarr chunk rows either way.
     attributes : dict, optional
         Extra JSON attributes of the store.
+    levels, tolerance
+        As for :func:`mapper.grid` (stored with the grid).
 
     Returns
     -------
@@ -752,7 +832,8 @@ def grid_to_zarr(
         positions, smoothing_lengths, amounts, path,
         Target.grid(box, shape, periodic=periodic), method=method, kernel=kernel, parts=parts,
         worker_budget=worker_budget, swap_dir=swap_dir, pass_bytes=pass_bytes,
-        overwrite=overwrite, balance=balance, attributes=attributes,
+        overwrite=overwrite, balance=balance, attributes=attributes, levels=levels,
+        tolerance=tolerance,
     )  # fmt: skip
 
 
@@ -775,6 +856,8 @@ def project_to_zarr(
     overwrite: bool = False,
     balance: bool = True,
     attributes: dict[str, Any] | None = None,
+    levels: int | str = "auto",
+    tolerance: float = multilevel.DEFAULT_TOLERANCE,
 ) -> Path:
     """Native-2D projection of dask particle arrays, in parts, written to a zarr store.
 
@@ -786,8 +869,8 @@ def project_to_zarr(
         As for :func:`grid_to_zarr`.
     box, shape, axis, method, kernel, periodic
         As for :func:`mapper.project` (``shape`` has 2 entries).
-    parts, worker_budget, swap_dir, pass_bytes, overwrite, balance, attributes
-        As for :func:`grid_to_zarr`.
+    parts, worker_budget, swap_dir, pass_bytes, overwrite, balance, attributes, levels
+        As for :func:`grid_to_zarr` (and ``tolerance``).
 
     Returns
     -------
@@ -799,5 +882,6 @@ def project_to_zarr(
         Target.projection(box, shape, axis=axis, periodic=periodic), method=method,
         kernel=kernel, parts=parts,
         worker_budget=worker_budget, swap_dir=swap_dir, pass_bytes=pass_bytes,
-        overwrite=overwrite, balance=balance, attributes=attributes,
+        overwrite=overwrite, balance=balance, attributes=attributes, levels=levels,
+        tolerance=tolerance,
     )  # fmt: skip

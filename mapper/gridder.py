@@ -31,7 +31,7 @@ import numpy as np
 
 from sphooc import ooc
 from sphooc.errors import InputError
-from sphooc.mapper import snsb
+from sphooc.mapper import multilevel, snsb
 from sphooc.mapper._checks import Geometry, check_kernel
 from sphooc.mapper._chunks import iter_chunks, n_chunks_hint, validate_chunk
 from sphooc.mapper._slabs import SlabLayout, members_of_ranges, slab_ranges
@@ -152,6 +152,13 @@ class Gridder:
     keep_s_values : bool
         Keep every particle's S value (8 bytes each, in ooc blocks) for
         :meth:`s_values` (whole-axis gridders only).
+    levels : int or "auto"
+        Grid levels, as for :func:`mapper.grid` (``"snsb"``, ``"sph"``,
+        ``"broadened"``). Particles of the coarser levels are deposited chunk by chunk
+        onto coarse lattices (``ooc`` arrays) and carried down once, in
+        :meth:`result`, so the result is that of :func:`mapper.grid` to rounding.
+    tolerance : float
+        Target relative L1 difference from the single-level map (default 1e-3).
 
     Notes
     -----
@@ -179,6 +186,8 @@ class Gridder:
         pass_bytes: int | None = None,
         bucket_block: int | None = None,
         keep_s_values: bool = False,
+        levels: int | str = "auto",
+        tolerance: float = multilevel.DEFAULT_TOLERANCE,
     ) -> None:
         if projection_axis is not None:
             if axis is not None:
@@ -199,6 +208,12 @@ class Gridder:
         self.held_shape: tuple[int, ...] = (self.rows[1] - self.rows[0], *self.shape[1:])
         if keep_s_values and not self.whole:
             raise InputError("keep_s_values: only a gridder of the whole axis keeps S values")
+        self.levels = multilevel.check_levels(levels)
+        self.tolerance = multilevel.check_tolerance(tolerance)
+        self._plan = multilevel.make_plan(self.geometry, self.method, self.levels,
+                                          self.tolerance, self.kernel)
+        # Coarse lattices by level: (ooc array of the held lattice rows, (r0, r1, wrap)).
+        self._coarse: dict[int, tuple[Any, tuple[int, int, bool]]] = {}
         self._manager = manager if manager is not None else ooc.get_manager()
         limit = int(self._manager.limit)
         self._shares = [self._manager.share(*_GRID_SHARE),
@@ -295,6 +310,17 @@ class Gridder:
         self._counters["n_particles"] += n
         first, last, centred = self._ranges(pos, hsml)
         self._counters["amount_added"] += float(amount[centred].sum())
+        if self._plan is not None:
+            if self._keep_s:
+                self._keep_s_values(snsb.s_values_checked(pos, hsml, self.target, self.kernel))
+            level = self._plan.levels_of(pos, hsml)
+            coarse = level > 0
+            if coarse.any():
+                self._add_coarse(pos[coarse], hsml[coarse], amount[coarse], level[coarse])
+                fine = np.flatnonzero(~coarse)
+                pos, hsml, amount = pos[fine], hsml[fine], amount[fine]
+                first, last, centred = first[fine], last[fine], centred[fine]
+                n = fine.size
         if not self.whole:
             # Only the particles that touch the held rows: S values cost as much as
             # the deposit, and the other parts of the grid compute theirs.
@@ -311,7 +337,7 @@ class Gridder:
             s_values = snsb.s_values_checked(pos, hsml, self.target, self.kernel)
             s_zero = (s_values < snsb.S_MIN) & centred
             self._counters["amount_s_zero"] += float(amount[s_zero].sum())
-            if self._keep_s:
+            if self._keep_s and self._plan is None:
                 self._keep_s_values(s_values)
         if self.layout.n_slabs == 1:
             # The grid is one block: deposit straight away (a resident pin is cheap).
@@ -320,6 +346,52 @@ class Gridder:
         self._bucket(pos, hsml, amount, s_values, first, last)
         if self._bucket_bytes >= self.pass_bytes:
             self._pass()
+
+    def _add_coarse(self, pos: np.ndarray, hsml: np.ndarray, amount: np.ndarray,
+                    level: np.ndarray) -> None:
+        # Deposit the particles of the coarse levels onto their lattices' held rows.
+        plan = self._plan
+        for lev in np.unique(level):
+            members = np.flatnonzero(level == lev)
+            lattice = plan.lattice(int(lev))
+            if int(lev) not in self._coarse:
+                r0, r1, wrap = plan.coarse_rows(lattice, self.rows)
+                shape = (r1 - r0, *lattice.geometry.shape[1:])
+                block_rows = max(1, self.layout.rows >> int(lev))
+                field = ooc.ManagedArray(shape, np.float64, block_rows=block_rows,
+                                         manager=self._manager)
+                self._coarse[int(lev)] = (field, (r0, r1, wrap))
+            field, (r0, _, _) = self._coarse[int(lev)]
+            for b in range(field.n_blocks):
+                a, z = field.block_bounds(b)
+                with ooc.adhere_to(field.block(b)) as view:
+                    plan.deposit_coarse(lattice, pos[members], hsml[members], amount[members],
+                                        self.kernel, view, (r0 + a, r0 + z))
+
+    def _coarse_rows_of(self, level: int, slab: tuple[int, int]) -> tuple:
+        # The deposit of one coarse level on the lattice rows that a fine slab needs.
+        field, (r0, r1, wrap) = self._coarse[level]
+        lattice = self._plan.lattice(level)
+        c0, c1, slab_wrap = self._plan.coarse_rows(lattice, slab)
+        if wrap and not slab_wrap:
+            # The whole periodic lattice is held: the slab's rows may wrap around it.
+            m0 = r1
+            index = np.arange(c0, c1) % m0
+            parts = [field[int(i) : int(i) + 1] for i in index]
+            return np.concatenate(parts, axis=0), (c0, c1, False)
+        return field[c0 - r0 : c1 - r0], (c0, c1, slab_wrap)
+
+    def _finish_levels(self) -> None:
+        # Carry every coarse level down into the slabs (once, at the end).
+        for s in range(self.layout.n_slabs):
+            i0, i1 = self.layout.bounds(s)
+            rows = (self.rows[0] + i0, self.rows[0] + i1)
+            coarse = {lev: self._coarse_rows_of(lev, rows) for lev in self._coarse}
+            with ooc.adhere_to(self._slabs[s]) as out:
+                self._plan.finish(out, rows, coarse)
+        for field, _ in self._coarse.values():
+            field.free()
+        self._coarse = {}
 
     def _keep_s_values(self, s_values: np.ndarray) -> None:
         block = ooc.ManagedPtr(s_values.shape, np.float64, manager=self._manager)
@@ -457,6 +529,8 @@ class Gridder:
         if self._result is None:
             if self._bucket_bytes:
                 self._pass()
+            if self._coarse:
+                self._finish_levels()
             self._result = self._grid
             self._slabs = []
             self._grid = None
@@ -545,6 +619,9 @@ class Gridder:
             bucket.pending.clear()
         for block in self._s_blocks:
             _free(block)
+        for field, _ in self._coarse.values():
+            field.free()
+        self._coarse = {}
         if self._grid is not None:
             self._grid.free()
             self._grid = None
@@ -656,7 +733,8 @@ def map_chunks(
         Show a progress bar; by default when the input has >= 16 chunks or an
         unknown length (and stderr is a terminal).
     **gridder_options
-        ``slab_rows``, ``pass_bytes``, ``bucket_block``: see :class:`Gridder`.
+        ``levels``, ``tolerance`` (as for :func:`mapper.grid`), ``slab_rows``,
+        ``pass_bytes``, ``bucket_block``: see :class:`Gridder`.
 
     Returns
     -------

@@ -36,7 +36,7 @@ import numba
 import numpy as np
 
 from sphooc.errors import InputError
-from sphooc.mapper import _deposit2d, _deposit3d, windows
+from sphooc.mapper import _deposit2d, _deposit3d, multilevel, windows
 from sphooc.mapper._checks import (
     Geometry,
     check_kernel,
@@ -462,25 +462,34 @@ def deposit_checked(
     kernel: str,
     slab: tuple[int, int] | None = None,
     s_values: np.ndarray | None = None,
+    levels: int | str | None = 1,
+    tolerance: float = multilevel.DEFAULT_TOLERANCE,
 ) -> np.ndarray:
     """:func:`deposit` of particles already checked by the public entry point.
 
     ``pos``, ``hsml`` and ``amounts`` are the float64 arrays that
     :func:`mapper._checks.check_particles` returned, positions in the target's frame
-    (:meth:`Target.view`), ``method`` and ``kernel`` checked names; ``out`` and
-    ``slab`` are checked here (cheap).
+    (:meth:`Target.view`), ``method`` and ``kernel`` checked names; ``out``, ``slab``,
+    ``levels`` and ``tolerance`` are checked here (cheap). ``levels=1`` (the default
+    here) is the single-level map; with more, ``s_values`` serve the particles left
+    on the target grid.
     """
     geometry = target.geometry
     rows = check_slab(slab, geometry)
     out = check_out(out, geometry, rows)
     check_periodic_positions(pos, geometry)
+    plan = multilevel.make_plan(geometry, method, multilevel.check_levels(levels),
+                                multilevel.check_tolerance(tolerance), kernel)
     if pos.shape[0] == 0:
         return out
     if s_values is not None:
         s_values = np.ascontiguousarray(s_values, dtype=np.float64)
         if s_values.shape != hsml.shape or not np.all(np.isfinite(s_values)):
             raise InputError(f"s_values must be finite with shape {hsml.shape}")
-    METHODS[method].deposit(pos, hsml, amounts, out, geometry, kernel, rows, s_values)
+    if plan is None:
+        METHODS[method].deposit(pos, hsml, amounts, out, geometry, kernel, rows, s_values)
+    else:
+        multilevel.deposit_levels(plan, pos, hsml, amounts, out, kernel, rows, s_values)
     return out
 
 
@@ -512,6 +521,8 @@ def deposit(
     slab: tuple[int, int] | None = None,
     s_values: np.ndarray | None = None,
     target: Target | None = None,
+    levels: int | str = "auto",
+    tolerance: float = multilevel.DEFAULT_TOLERANCE,
 ) -> np.ndarray:
     """Add the binned particles' contribution to rows ``slab`` of a grid into ``out``.
 
@@ -552,6 +563,14 @@ def deposit(
     target : mapper.Target, optional
         The grid or projection, instead of ``box``, ``shape``, ``axis`` and
         ``periodic``.
+    levels : int or "auto"
+        Grid levels of the ``"snsb"``, ``"sph"`` and ``"broadened"`` deposits
+        (:mod:`mapper.multilevel`): 1 is the exact single-level map, ``"auto"`` uses
+        as many as useful, an int at most that many. The slabs of a partition still
+        sum to the full-grid result when every slab gets every particle that reaches
+        it (:meth:`multilevel.LevelPlan.reach`).
+    tolerance : float
+        Target relative L1 difference of the multi-level map from the single-level one.
 
     Returns
     -------
@@ -571,7 +590,8 @@ def deposit(
         positions, smoothing_lengths, {"amounts": amounts}, allow_empty=True
     )
     return deposit_checked(target.view(pos), hsml, arrays["amounts"], out, target,
-                           method=method, kernel=kernel, slab=slab, s_values=s_values)
+                           method=method, kernel=kernel, slab=slab, s_values=s_values,
+                           levels=levels, tolerance=tolerance)
 
 
 def compute_s_values(

@@ -12,7 +12,7 @@ from sphooc.mapper.snsb import method_help
 
 __all__ = ["add_dask_options", "add_mapping_options", "check_dask_options",
            "check_mapping_options", "check_species_options", "dask_client", "field_of",
-           "parse_box", "species_of"]
+           "levels_option", "parse_box", "species_of"]
 
 
 
@@ -37,6 +37,13 @@ def add_mapping_options(parser: argparse.ArgumentParser, default_resolution: int
                         help=f"cells per side (default {default_resolution})")
     if with_method:
         parser.add_argument("--method", default="snsb", help=method_help())
+        parser.add_argument("--levels", default="auto",
+                            help="grid levels of snsb/sph/broadened: 'auto' (default) "
+                            "deposits large kernels on coarser levels (bounded cost, exact "
+                            "mass), 1 the exact single-level map, N at most N levels")
+        parser.add_argument("--tolerance", type=float, default=1e-3,
+                            help="target relative L1 difference of the multi-level map from "
+                            "the single-level one (default 1e-3; larger is faster)")
     parser.add_argument("--kernel", default=None,
                         help="SPH kernel (default: the snapshot's, cubic_spline for Gadget)")
     parser.add_argument("--box", type=float, nargs=6, default=None,
@@ -108,6 +115,23 @@ def check_dask_options(args: argparse.Namespace) -> None:
                 "(pip install distributed)") from None
 
 
+def levels_option(value: str | int) -> str | int:
+    """``--levels``: ``"auto"`` or an int >= 1, checked."""
+    from sphooc.mapper.multilevel import check_levels
+
+    if value == "auto":
+        return value
+    try:
+        levels = int(value)
+    except (TypeError, ValueError):
+        raise InputError(f"--levels must be 'auto' or an int >= 1, got {value!r}") from None
+    try:
+        check_levels(levels)
+    except InputError:
+        raise InputError(f"--levels must be 'auto' or an int >= 1, got {value!r}") from None
+    return levels
+
+
 def parse_box(values: list[float] | None) -> np.ndarray | None:
     """``--box X0 X1 Y0 Y1 Z0 Z1`` as a (3, 2) array, checked; None when not given."""
     if values is None:
@@ -146,6 +170,7 @@ def check_mapping_options(args: argparse.Namespace, out: Any, ndim: int) -> np.n
     from sphooc.analysis.commands._common import apply_memory_option
     from sphooc.analysis.io._files import first_file
     from sphooc.mapper._checks import check_kernel
+    from sphooc.mapper.multilevel import check_tolerance
     from sphooc.mapper.snsb import check_method
 
     first_file(args.snapshot)  # a missing snapshot is named first
@@ -159,6 +184,12 @@ def check_mapping_options(args: argparse.Namespace, out: Any, ndim: int) -> np.n
                 check(value)
             except (ValueError, KeyError) as error:
                 raise InputError(f"{option}: {error}") from None
+    if hasattr(args, "levels"):
+        args.levels = levels_option(args.levels)
+        try:
+            check_tolerance(args.tolerance)
+        except InputError as error:
+            raise InputError(f"--tolerance: {error}") from None
     apply_memory_option(args)
     return box
 

@@ -69,7 +69,8 @@ def run(args: argparse.Namespace) -> int:
     check_species_options(args, species, out, ndim=3)
     with dask_client(args) as client:
         result = grid(species, args.field, resolution=args.resolution, box=box,
-                      method=args.method, kernel=args.kernel, client=client)
+                      method=args.method, kernel=args.kernel, client=client,
+                      levels=args.levels, tolerance=args.tolerance)
     write_map(result, out)
     if result.field == "Density" and result.mass_error == result.mass_error:
         print(f"mass on the grid vs particles in the box: {result.mass_error:+.3e} relative")

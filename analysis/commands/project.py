@@ -106,7 +106,8 @@ def run(args: argparse.Namespace) -> int:
         result = project(species, args.field, axis="z" if args.los else args.axis,
                          resolution=args.resolution, box=box, method=args.method,
                          kernel=args.kernel, rotation=rotation, center=center,
-                         los=args.los, up=args.up, client=client)
+                         los=args.los, up=args.up, client=client, levels=args.levels,
+                         tolerance=args.tolerance)
     write_map(result, out, **figure)
     if result.field == "Density":
         print(f"mass on the map vs particles in the box: {result.mass_error:+.3e} relative")
