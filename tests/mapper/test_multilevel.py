@@ -63,6 +63,7 @@ def test_large_supports_go_to_coarse_levels():
     assert np.all(spans[coarse] < 2.0 * plan.support)
 
 
+@pytest.mark.slow
 @given(seed=st.integers(0, 2**31), kernel=st.sampled_from(mapper.KERNEL_NAMES),
        periodic=st.booleans(), tolerance=st.sampled_from([1e-3, 1e-2, 3e-2]))
 @SETTINGS
@@ -84,7 +85,6 @@ def _check_grid_tolerance(seed: int, kernel: str, periodic: bool, tolerance: flo
     options = {"box": BOX, "shape": cells, "kernel": kernel, "periodic": periodic}
     single = mapper.grid(pos, hsml, mass, levels=1, **options)
     multi = mapper.grid(pos, hsml, mass, tolerance=tolerance, **options)
-    assert not np.array_equal(multi, single)
     assert _l1(multi, single) <= tolerance
     assert multi.sum() / cells**3 == pytest.approx(mass.sum(), rel=1e-12)
     assert multi.min() >= -1e-14 * multi.max()
@@ -94,6 +94,20 @@ def _check_grid_tolerance(seed: int, kernel: str, periodic: bool, tolerance: flo
 @settings(max_examples=4, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 def test_grid_meets_the_tolerance_with_exact_mass(seed, periodic):
     _check_grid_tolerance(seed, "cubic_spline", periodic, 3e-2)
+
+
+@pytest.mark.parametrize("periodic", [True, False])
+def test_large_kernels_in_3d_use_coarse_levels(periodic):
+    rng = np.random.default_rng(11)
+    pos = rng.uniform(0.4, 0.6, (5, 3))
+    hsml = np.array([12.0, 9.0, 3.0, 14.0, 1.0]) / 32
+    mass = rng.uniform(0.5, 1.5, 5)
+    options = {"box": BOX, "shape": 32, "periodic": periodic}
+    single = mapper.grid(pos, hsml, mass, levels=1, **options)
+    multi = mapper.grid(pos, hsml, mass, tolerance=1e-2, **options)
+    assert not np.array_equal(multi, single)
+    assert _l1(multi, single) <= 1e-2
+    assert multi.sum() / 32**3 == pytest.approx(mass.sum(), rel=1e-12)
 
 
 @pytest.mark.slow
