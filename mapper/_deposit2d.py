@@ -36,6 +36,10 @@ CHUNK = 512
 #: Kernel values of one particle kept per thread between the two passes (512 KiB); a
 #: larger footprint is looked up twice instead.
 BUFFER = 1 << 16
+#: Rows and columns of a particle's support kept per thread with the buffer.
+SIDE = 1 << 12
+#: Unsigned one: index arithmetic stays unsigned, so numba adds no wrap-around test.
+ONE = np.uint64(1)
 #: Let LLVM reassociate and fuse floating-point operations so that the gathers and the S
 #: sums vectorise; inputs are checked finite, so no NaN/inf semantics are needed.
 FASTMATH = {"reassoc", "contract", "nsz", "arcp"}
@@ -58,6 +62,8 @@ def _make(kernel: Kernel) -> Callable[..., None]:
     """The compiled 2D binning function for ``kernel`` (through :func:`deposit_kernel_2d`)."""
     table = projected_kernel_table(kernel.name)
     scale = float(TABLE_SIZE)
+    # sqrt(TABLE_SIZE): a column's (dv * root)^2 is dv^2 in table units, exactly (powers of 2).
+    root = math.sqrt(scale)
 
     @numba.njit(parallel=True, cache=True, nogil=True, fastmath=FASTMATH)
     def deposit(
@@ -71,9 +77,14 @@ def _make(kernel: Kernel) -> Callable[..., None]:
         cell_area = dx * dy
         n_units = (n + CHUNK - 1) // CHUNK
         for t in prange(threads):
-            # Per-thread buffer of one particle's kernel values: pass 1 fills it, pass 2
-            # scatters it, so each value is looked up once.
+            # Per-thread buffers of one particle: its kernel values (pass 1 fills them,
+            # pass 2 scatters them, so each value is looked up once), the first column
+            # and length of each of its rows, and its columns' offsets from the centre.
             weights = np.empty(BUFFER)
+            row_first = np.empty(SIDE, dtype=np.int64)
+            row_cells = np.empty(SIDE, dtype=np.int64)
+            row_u = np.empty(SIDE)
+            column_v = np.empty(SIDE)
             base = t * rows * ny
             for unit in range(t, n_units, threads):
                 for p in range(unit * CHUNK, min(n, (unit + 1) * CHUNK)):
@@ -95,9 +106,6 @@ def _make(kernel: Kernel) -> Callable[..., None]:
                             py = 0.0
                     hx = H / dx
                     hy = H / dy
-                    inv_hx = 1.0 / hx
-                    inv_hy = 1.0 / hy
-                    ilo, ihi = cell_extent(px, hx, nx, periodic)
                     cut = False
                     inside = True
                     if not periodic:
@@ -112,16 +120,65 @@ def _make(kernel: Kernel) -> Callable[..., None]:
                         if do_deposit and ci >= row_lo and ci < row_hi:
                             scratch[base + (ci - row_lo) * ny + cj] += amount / cell_area
                         continue
+                    inv_hx = 1.0 / hx
+                    inv_hy = 1.0 / hy
+                    ilo, ihi = cell_extent(px, hx, nx, periodic)
+                    jlo0, jhi0 = cell_extent(py, hy, ny, periodic)
                     need_s = not have_s and (mode == MODE_SNSB or do_s_out)
-                    bound = (ihi - ilo + 1) * (int(2.0 * hy) + 2)
-                    buffered = need_s and do_deposit and bound <= BUFFER
-                    # Pass 1: the discrete kernel sum S (eq. VI-15) over the full grid.
                     s_raw = 1.0
                     if have_s:
                         s_raw = s_in[p]
+                    n_rows = ihi - ilo + 1
+                    n_columns = jhi0 - jlo0 + 1
+                    count = 0
+                    buffered = n_rows <= SIDE and n_columns <= SIDE
+                    if buffered:
+                        # The rows' extents in their own loop: the support's chord per row.
+                        for a in range(max(n_rows, 0)):
+                            ua = np.uint64(a)
+                            du = (ilo + a + 0.5 - px) * inv_hx
+                            cu = du * du
+                            row_u[ua] = cu * scale
+                            row_first[ua] = 0
+                            row_cells[ua] = 0
+                            if cu < 1.0:
+                                jlo, jhi = cell_extent(py, math.sqrt(1.0 - cu) * hy, ny,
+                                                       periodic)
+                                row_first[ua] = jlo
+                                row_cells[ua] = max(jhi - jlo + 1, 0)
+                                count += max(jhi - jlo + 1, 0)
+                        buffered = count <= BUFFER
+                    if buffered:
+                        for b in range(max(n_columns, 0)):
+                            column_v[np.uint64(b)] = (jlo0 + b + 0.5 - py) * inv_hy * root
+                        # q^2 in table units, row after row into one flat buffer ...
+                        filled = 0
+                        for a in range(n_rows):
+                            ua = np.uint64(a)
+                            cells = row_cells[ua]
+                            cu = row_u[ua]
+                            first = np.uint64(row_first[ua] - jlo0)
+                            start = np.uint64(filled)
+                            for m in range(cells):
+                                um = np.uint64(m)
+                                v = column_v[first + um]
+                                weights[start + um] = min(cu + v * v, scale)
+                            filled += cells
+                        # ... then the look-ups in one long loop, in place.
+                        for m in range(count):
+                            um = np.uint64(m)
+                            x = weights[um]
+                            ki = np.int64(x)
+                            k = np.uint64(ki)
+                            weights[um] = table[k] + (x - ki) * (table[k + ONE] - table[k])
+                        if need_s:
+                            total = 0.0
+                            for m in range(count):  # apart from the look-ups: vectorises
+                                total += weights[np.uint64(m)]
+                            s_raw = total * cell_area / (H * H)
                     elif need_s:
+                        # Too large to buffer: pass 1 sums the kernel on the fly.
                         total = 0.0
-                        count = 0
                         for i in range(ilo, ihi + 1):
                             du = (i + 0.5 - px) * inv_hx
                             cu = du * du
@@ -129,26 +186,12 @@ def _make(kernel: Kernel) -> Callable[..., None]:
                                 continue
                             jlo, jhi = cell_extent(py, math.sqrt(1.0 - cu) * hy, ny, periodic)
                             offset = jlo + 0.5 - py
-                            if buffered:
-                                for m in range(jhi - jlo + 1):
-                                    dv = (offset + m) * inv_hy
-                                    x = min(cu + dv * dv, 1.0) * scale
-                                    ki = np.int64(x)
-                                    k = np.uint64(ki)
-                                    w = table[k] + (x - ki) * (table[k + 1] - table[k])
-                                    weights[np.uint64(count + m)] = w
-                                count += max(jhi - jlo + 1, 0)
-                            else:
-                                for m in range(jhi - jlo + 1):
-                                    dv = (offset + m) * inv_hy
-                                    x = min(cu + dv * dv, 1.0) * scale
-                                    ki = np.int64(x)
-                                    k = np.uint64(ki)
-                                    total += table[k] + (x - ki) * (table[k + 1] - table[k])
-                        if buffered:
-                            # Summed apart from the look-ups: this loop vectorises.
-                            for m in range(count):
-                                total += weights[np.uint64(m)]
+                            for m in range(jhi - jlo + 1):
+                                dv = (offset + m) * inv_hy
+                                x = min(cu + dv * dv, 1.0) * scale
+                                ki = np.int64(x)
+                                k = np.uint64(ki)
+                                total += table[k] + (x - ki) * (table[k + ONE] - table[k])
                         s_raw = total * cell_area / (H * H)
                     if do_s_out:
                         s_out[p] = s_raw
@@ -163,39 +206,54 @@ def _make(kernel: Kernel) -> Callable[..., None]:
                         if not cut:
                             coef = amount / (s_raw * H * H)
                     # Pass 2: deposit onto the rows this call holds.
-                    count = 0
+                    if buffered:
+                        source = 0
+                        for a in range(n_rows):
+                            ua = np.uint64(a)
+                            cells = row_cells[ua]
+                            first = source
+                            source += cells
+                            i = ilo + a
+                            r = i % nx if periodic else i
+                            if cells == 0 or r < row_lo or r >= row_hi:
+                                continue
+                            row = base + (r - row_lo) * ny
+                            jlo = row_first[ua]
+                            j = jlo
+                            while j < jlo + cells:
+                                # A run of columns that is contiguous after wrapping.
+                                jj0 = j % ny if periodic else j
+                                run = min(jlo + cells - j, ny - jj0)
+                                start = np.uint64(row + jj0)
+                                src = np.uint64(first + j - jlo)
+                                for m in range(run):
+                                    um = np.uint64(m)
+                                    scratch[start + um] += coef * weights[src + um]
+                                j += run
+                        continue
                     for i in range(ilo, ihi + 1):
+                        r = i % nx if periodic else i
+                        if r < row_lo or r >= row_hi:
+                            continue
                         du = (i + 0.5 - px) * inv_hx
                         cu = du * du
                         if cu >= 1.0:
                             continue
                         jlo, jhi = cell_extent(py, math.sqrt(1.0 - cu) * hy, ny, periodic)
-                        first = count
-                        count += max(jhi - jlo + 1, 0)
-                        r = i % nx if periodic else i
-                        if r < row_lo or r >= row_hi:
-                            continue
                         row = base + (r - row_lo) * ny
                         j = jlo
                         while j <= jhi:
-                            # A run of columns that is contiguous after wrapping.
                             jj0 = j % ny if periodic else j
                             run = min(jhi - j + 1, ny - jj0)
                             start = np.uint64(row + jj0)
-                            if buffered:
-                                source = np.uint64(first + j - jlo)
-                                for m in range(run):
-                                    um = np.uint64(m)
-                                    scratch[start + um] += coef * weights[source + um]
-                            else:
-                                offset = j + 0.5 - py
-                                for m in range(run):
-                                    dv = (offset + m) * inv_hy
-                                    x = min(cu + dv * dv, 1.0) * scale
-                                    ki = np.int64(x)
-                                    k = np.uint64(ki)
-                                    w = table[k] + (x - ki) * (table[k + 1] - table[k])
-                                    scratch[start + np.uint64(m)] += coef * w
+                            offset = j + 0.5 - py
+                            for m in range(run):
+                                dv = (offset + m) * inv_hy
+                                x = min(cu + dv * dv, 1.0) * scale
+                                ki = np.int64(x)
+                                k = np.uint64(ki)
+                                w = table[k] + (x - ki) * (table[k + ONE] - table[k])
+                                scratch[start + np.uint64(m)] += coef * w
                             j += run
 
     return deposit
