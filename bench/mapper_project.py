@@ -1,125 +1,205 @@
-"""Benchmark: native 2D SNSB projection against classical SPH and the peers, same data.
+"""Benchmark: sphooc's native 2D SNSB projection against its peers, in one run.
 
-A clumpy set (support radii spanning > 2 decades) is projected along z over the unit
-box. Each method is warmed up (JIT) on a small contiguous slice with the same dtypes,
-then timed; mass errors are relative to the particles' total mass.
+Every tool projects the same particles along z onto the unit square; each is warmed up
+(JIT) on a small contiguous slice with the same dtypes, then timed (best of
+``--repeat``). For each map: wall time, relative L1 difference from sphooc's exact
+single-level SNSB with the matching kernel (``sum |map - exact| / sum exact``), and mass
+error (integral of the map over the particles' total mass, minus one; every particle's
+support lies inside the map).
 
-    python3 bench/mapper_project.py --n 1000000 --res 128 512 --peers swiftsimio-fast ...
+Sets: ``clumpy`` (``mapper._synthetic.clumpy_particles``, 10^6 particles at 512^2 by
+default) and ``snapshot`` (the first ``--snapshot-n`` particles of a Gadget-4 HDF5 file
+such as ``../shared/tools/make_big_snapshot.py`` writes, scaled to the unit box, those
+whose supports lie inside it, at 4096^2). The peers are optional (the ``bench`` extra:
+swiftsimio, py-sphviewer2); those not installed are left out. ``--baseline PATH`` times
+another checkout's sphooc (e.g. the main branch before a change) on the same particles
+in the same run, in a child process, and compares its maps with this one's.
+
+    python bench/mapper_project.py --sets clumpy snapshot --snapshot /tmp/snap.hdf5 \\
+        --baseline /tmp/sphooc-before
 """
 
 from __future__ import annotations
 
 import argparse
+import inspect
+import json
 import os
+import subprocess
 import sys
+import tempfile
 import time
 
-sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
+if "--child" not in sys.argv:  # the child imports the baseline's sphooc (PYTHONPATH)
+    sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 
 import numba
 import numpy as np
 
-from sphooc import mapper
-from sphooc.mapper._peers import PEER_KERNELS, available_peers, peer_projection
-from sphooc.mapper._synthetic import clumpy_particles
-
 UNIT = ((0.0, 1.0), (0.0, 1.0), (0.0, 1.0))
+KERNELS = ("cubic_spline", "wendland_c2")
+TOLERANCES = (1e-3, 1e-2, 3e-2)
 
 
-def _ours(method: str, kernel: str):
-    def run(pos, hsml, masses, res):
-        return mapper.project(pos, hsml, masses, box=UNIT, shape=res, method=method,
-                              kernel=kernel)
+def _project(pos, hsml, masses, res, kernel, **options):
+    from sphooc import mapper
 
-    return run
+    return mapper.project(pos, hsml, masses, box=UNIT, shape=res, method="snsb",
+                          kernel=kernel, **options)
 
 
-def _peer(name: str):
-    def run(pos, hsml, masses, res):
-        return peer_projection(name, pos, hsml, masses, res)
+def _timed(run, pos, hsml, masses, repeat: int) -> tuple[float, np.ndarray]:
+    small = slice(0, min(2000, pos.shape[0]))
+    run(pos[small].copy(), hsml[small].copy(), masses[small].copy())  # JIT warm-up
+    best = np.inf
+    image = None
+    for _ in range(repeat):
+        image = None
+        start = time.perf_counter()
+        image = run(pos, hsml, masses)
+        best = min(best, time.perf_counter() - start)
+    return best, image
 
-    return run
+
+def _multilevel_supported() -> bool:
+    from sphooc import mapper
+
+    parameters = inspect.signature(mapper.project).parameters
+    return "levels" in parameters and "tolerance" in parameters
+
+
+def _ours(pos, hsml, masses, res, repeat, maps_to=None) -> dict:
+    """Times (and maps) of this checkout's sphooc: exact SNSB per kernel, multi-level."""
+    results = {}
+    for kernel in KERNELS:
+        best, image = _timed(lambda p, h, m, k=kernel: _project(p, h, m, res, k),
+                             pos, hsml, masses, repeat)
+        results[f"sphooc snsb levels=1 {kernel}"] = best
+        if maps_to is not None:
+            np.save(f"{maps_to}-{kernel}.npy", image)
+    return results
+
+
+def _child(args: argparse.Namespace) -> None:
+    data = np.load(args.child)
+    timings = _ours(data["pos"], data["hsml"], data["masses"], int(data["res"]), args.repeat,
+                    maps_to=args.child)
+    print(json.dumps(timings))
+
+
+def _clumpy(n: int):
+    from sphooc.mapper._synthetic import clumpy_particles
+
+    return clumpy_particles(n)
+
+
+def _snapshot(path: str, n: int):
+    import h5py
+
+    with h5py.File(path, "r") as f:
+        box = float(f["Header"].attrs["BoxSize"])
+        pos = f["PartType0/Coordinates"][:n].astype(np.float64) / box
+        hsml = f["PartType0/SmoothingLength"][:n].astype(np.float64) / box
+        mass = float(f["Header"].attrs["MassTable"][0])
+    inside = np.all((pos[:, :2] - hsml[:, None] > 0.0) & (pos[:, :2] + hsml[:, None] < 1.0),
+                    axis=1)
+    return (np.ascontiguousarray(pos[inside]), np.ascontiguousarray(hsml[inside]),
+            np.full(int(inside.sum()), mass))
+
+
+def _row(name: str, seconds: float, l1: float | None, mass_error: float) -> str:
+    l1_text = "-" if l1 is None else f"{l1:.2e}"
+    return f"| {name} | {seconds:.3f} s | {l1_text} | {mass_error:+.1e} |"
+
+
+def _table(label, pos, hsml, masses, res, args) -> None:
+    from sphooc.mapper._peers import PEER_KERNELS, available_peers, peer_projection
+
+    total = masses.sum()
+    hp = hsml * res
+    print(f"\n## {label}: {pos.shape[0]} particles at {res}^2, H {hp.min():.2f} .. "
+          f"{hp.max():.1f} px (median {np.median(hp):.2f}); {numba.get_num_threads()} "
+          f"threads; load average {os.getloadavg()[0]:.1f}", flush=True)
+    print("\n| tool | time | L1 from exact SNSB | mass error |\n| --- | ---: | ---: | ---: |")
+    exact = {}
+    for kernel in KERNELS:
+        best, image = _timed(lambda p, h, m, k=kernel: _project(p, h, m, res, k),
+                             pos, hsml, masses, args.repeat)
+        exact[kernel] = image
+        print(_row(f"sphooc snsb levels=1, {kernel}", best, 0.0,
+                   image.sum() / res**2 / total - 1.0), flush=True)
+    if args.baseline:
+        with tempfile.TemporaryDirectory(dir=args.scratch) as folder:
+            data = os.path.join(folder, "particles.npz")
+            np.savez(data, pos=pos, hsml=hsml, masses=masses, res=res)
+            env = dict(os.environ, PYTHONPATH=args.baseline)
+            out = subprocess.run(
+                [sys.executable, os.path.abspath(__file__), "--child", data,
+                 "--repeat", str(args.repeat)],
+                env=env, check=True, capture_output=True, text=True,
+            ).stdout  # fmt: skip
+            timings = json.loads(out.strip().splitlines()[-1])
+            for kernel in KERNELS:
+                before = np.load(f"{data}-{kernel}.npy")
+                difference = np.abs(before - exact[kernel]).max() / np.abs(exact[kernel]).max()
+                seconds = timings[f"sphooc snsb levels=1 {kernel}"]
+                print(_row(f"sphooc snsb levels=1, {kernel}, baseline {args.baseline_label}"
+                           f" (max cell difference {difference:.1e})", seconds,
+                           np.abs(before - exact[kernel]).sum() / exact[kernel].sum(),
+                           before.sum() / res**2 / total - 1.0), flush=True)
+    if _multilevel_supported():
+        kernel = "cubic_spline"
+        for tolerance in TOLERANCES:
+            best, image = _timed(
+                lambda p, h, m, t=tolerance: _project(p, h, m, res, "cubic_spline",
+                                                      levels="auto", tolerance=t),
+                pos, hsml, masses, args.repeat)  # fmt: skip
+            l1 = np.abs(image - exact[kernel]).sum() / exact[kernel].sum()
+            print(_row(f"sphooc snsb levels=auto tolerance={tolerance:g}, {kernel}", best, l1,
+                       image.sum() / res**2 / total - 1.0), flush=True)
+    peers = available_peers() if args.peers is None else args.peers
+    for name in peers:
+        if name.startswith("sarracen"):
+            continue  # minutes per map at these sizes
+        best, image = _timed(lambda p, h, m, name=name: peer_projection(name, p, h, m, res),
+                             pos, hsml, masses, args.repeat)
+        reference = exact[PEER_KERNELS[name]]
+        l1 = np.abs(image - reference).sum() / reference.sum()
+        print(_row(f"{name} (against {PEER_KERNELS[name]})", best, l1,
+                   image.sum() / res**2 / total - 1.0), flush=True)
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__)
-    parser.add_argument("--n", type=int, default=10**6)
-    parser.add_argument("--res", type=int, nargs="+", default=[128, 512])
+    parser = argparse.ArgumentParser(description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--sets", nargs="+", default=["clumpy"], choices=["clumpy", "snapshot"])
+    parser.add_argument("--n", type=int, default=10**6, help="particles of the clumpy set")
+    parser.add_argument("--res", type=int, default=512, help="pixels per side, clumpy set")
+    parser.add_argument("--snapshot", help="Gadget-4 HDF5 file of the snapshot set")
+    parser.add_argument("--snapshot-n", type=int, default=10**7)
+    parser.add_argument("--snapshot-res", type=int, default=4096)
     parser.add_argument("--peers", nargs="*", default=None,
                         help="peer names (default: all installed)")
+    parser.add_argument("--baseline", help="another checkout to time in the same run")
+    parser.add_argument("--baseline-label", default="before")
+    parser.add_argument("--scratch", default=None, help="folder for the baseline's data")
     parser.add_argument("--repeat", type=int, default=2, help="best of this many")
+    parser.add_argument("--child", help=argparse.SUPPRESS)
     args = parser.parse_args()
-    peers = available_peers() if args.peers is None else args.peers
-    pos, hsml, masses = clumpy_particles(args.n)
-    total = masses.sum()
-    print(f"# {args.n} clumpy particles, H from {hsml.min():.2e} to {hsml.max():.2e} "
-          f"(ratio {hsml.max() / hsml.min():.0f}); {numba.get_num_threads()} threads; "
-          f"load average {os.getloadavg()[0]:.1f}")
-    methods = {f"sphooc-{m}-{k}": _ours(m, k)
-               for m in ("snsb", "sph") for k in ("cubic_spline", "wendland_c2")}
-    methods.update({name: _peer(name) for name in peers})
-    small = slice(0, 2000)
-    for run in methods.values():  # JIT warm-up, same dtypes, contiguous
-        run(pos[small].copy(), hsml[small].copy(), masses[small].copy(), 32)
-    print("\n## per-particle deposits, H 0.3..3 px, isolated particles at 512^2")
-    for name, run in methods.items():
-        print(f"{name:32s} {per_particle_errors(run)}")
-    for res in args.res:
-        print(f"\n## {res}^2 pixels, H in pixels {hsml.min() * res:.2f} .. "
-              f"{hsml.max() * res:.1f}")
-        print(f"{'method':32s} {'time [s]':>9s} {'Mpart/s':>8s} {'mass error':>11s}")
-        for name, run in methods.items():
-            best = np.inf
-            for _ in range(args.repeat):
-                start = time.perf_counter()
-                image = run(pos, hsml, masses, res)
-                best = min(best, time.perf_counter() - start)
-            error = image.sum() / res**2 / total - 1.0
-            print(f"{name:32s} {best:9.3f} {args.n / best / 1e6:8.2f} {error:+11.2e}")
-        # Agreement with the peers on pixels that resolve the particles.
-        for name in peers:
-            ours = _ours("snsb", PEER_KERNELS[name])(pos, hsml, masses, res)
-            theirs = _peer(name)(pos, hsml, masses, res)
-            resolved = _resolved_pixels(pos, hsml, res)
-            diff = np.abs(theirs - ours)[resolved].sum() / ours[resolved].sum()
-            print(f"agreement {name}: relative L1 difference on resolved pixels "
-                  f"({resolved.mean():.0%} of pixels) {diff:.2e}")
-
-
-def _resolved_pixels(pos: np.ndarray, hsml: np.ndarray, res: int) -> np.ndarray:
-    """Pixels that no particle with H < 2 pixels reaches."""
-    from scipy.ndimage import binary_dilation
-
-    small = hsml * res < 2.0
-    cell = np.minimum((pos[small, :2] * res).astype(np.int64), res - 1)
-    touched = np.zeros((res, res), dtype=bool)
-    touched[cell[:, 0], cell[:, 1]] = True
-    return ~binary_dilation(touched, iterations=2)
-
-
-def per_particle_errors(run, res: int = 512, spacing: int = 8, seed: int = 1) -> str:
-    """Mass each isolated particle deposits, for H from 0.3 to 3 pixels.
-
-    Particles sit one per ``spacing``-pixel block (anywhere in its central pixel), far
-    enough apart that each block's sum is that particle's deposit alone.
-    """
-    rng = np.random.default_rng(seed)
-    blocks = res // spacing
-    ix, iy = np.meshgrid(np.arange(blocks), np.arange(blocks), indexing="ij")
-    n = ix.size
-    pixel = np.stack([ix.ravel() * spacing + spacing // 2, iy.ravel() * spacing + spacing // 2])
-    pos = np.empty((n, 3))
-    pos[:, :2] = (pixel.T + rng.uniform(0.0, 1.0, (n, 2))) / res
-    pos[:, 2] = 0.5
-    hsml = np.exp(rng.uniform(np.log(0.3), np.log(3.0), n)) / res
-    masses = np.ones(n)
-    image = run(pos, hsml, masses, res)
-    deposited = image.reshape(blocks, spacing, blocks, spacing).sum(axis=(1, 3)).ravel()
-    ratio = deposited / res**2 / masses
-    order = np.lexsort((iy.ravel(), ix.ravel()))
-    ratio = ratio[order]
-    return (f"{np.mean(np.abs(ratio - 1) > 1e-3):6.1%} off by >0.1 %, "
-            f"{np.mean(ratio < 0.5):6.1%} below half, range {ratio.min():.2f}..{ratio.max():.2f}")
+    if args.child:
+        _child(args)
+        return
+    for name in args.sets:
+        if name == "clumpy":
+            pos, hsml, masses = _clumpy(args.n)
+            _table(f"clumpy set (clumpy_particles({args.n}))", pos, hsml, masses, args.res,
+                   args)
+        else:
+            if not args.snapshot:
+                parser.error("--sets snapshot needs --snapshot FILE")
+            pos, hsml, masses = _snapshot(args.snapshot, args.snapshot_n)
+            _table(f"snapshot set (first {args.snapshot_n} of {args.snapshot}, supports "
+                   "inside the map)", pos, hsml, masses, args.snapshot_res, args)
 
 
 if __name__ == "__main__":

@@ -17,10 +17,13 @@ import numba
 import numpy as np
 from numba import prange
 
-from sphooc.mapper._deposit2d import BUFFER, CHUNK, FASTMATH, MODE_SNSB, S_MIN, cell_extent
+from sphooc.mapper._deposit2d import BUFFER, CHUNK, FASTMATH, MODE_SNSB, S_MIN, SIDE, cell_extent
 from sphooc.sph.kernels import Kernel, kernel_shape, per_kernel
 
 __all__ = ["deposit_kernel_3d"]
+
+#: Lines along axis 2 of one particle's support kept per thread with its kernel values.
+LINES = 1 << 14
 
 
 def _make(kernel: Kernel) -> Callable[..., None]:
@@ -41,7 +44,14 @@ def _make(kernel: Kernel) -> Callable[..., None]:
         cell_volume = dx * dy * dz
         n_units = (n + CHUNK - 1) // CHUNK
         for t in prange(threads):
-            weights = np.empty(BUFFER)  # one particle's kernel values, as in 2D
+            # Per-thread buffers of one particle: its kernel values (pass 1 fills them,
+            # pass 2 scatters them), the first cell, length and q^2 offset of each of
+            # its lines along axis 2, and its q^2 offsets along axis 2.
+            weights = np.empty(BUFFER)
+            line_first = np.empty(LINES, dtype=np.int64)
+            line_cells = np.empty(LINES, dtype=np.int64)
+            line_q2 = np.empty(LINES)
+            column_q2 = np.empty(SIDE)
             base = t * rows * plane
             for unit in range(t, n_units, threads):
                 for p in range(unit * CHUNK, min(n, (unit + 1) * CHUNK)):
@@ -62,10 +72,6 @@ def _make(kernel: Kernel) -> Callable[..., None]:
                     hx = H / dx
                     hy = H / dy
                     hz = H / dz
-                    inv_hx = 1.0 / hx
-                    inv_hy = 1.0 / hy
-                    inv_hz = 1.0 / hz
-                    ilo, ihi = cell_extent(px, hx, nx, periodic)
                     cut = False
                     inside = True
                     if not periodic:
@@ -90,15 +96,72 @@ def _make(kernel: Kernel) -> Callable[..., None]:
                             cell = base + (ci - row_lo) * plane + cj * nz + ck
                             scratch[cell] += amount / cell_volume
                         continue
+                    inv_hx = 1.0 / hx
+                    inv_hy = 1.0 / hy
+                    inv_hz = 1.0 / hz
+                    ilo, ihi = cell_extent(px, hx, nx, periodic)
+                    jlo0, jhi0 = cell_extent(py, hy, ny, periodic)
+                    klo0, khi0 = cell_extent(pz, hz, nz, periodic)
+                    n_rows = ihi - ilo + 1
+                    n_columns = jhi0 - jlo0 + 1
+                    n_depth = khi0 - klo0 + 1
                     need_s = not have_s and (mode == MODE_SNSB or do_s_out)
-                    bound = (ihi - ilo + 1) * (int(2.0 * hy) + 2) * (int(2.0 * hz) + 2)
-                    buffered = need_s and do_deposit and bound <= BUFFER
                     s_raw = 1.0
                     if have_s:
                         s_raw = s_in[p]
+                    count = 0
+                    buffered = (
+                        n_rows >= 0 and n_columns >= 0 and n_depth >= 0 and n_depth <= SIDE
+                        and n_rows * n_columns <= LINES
+                    )  # fmt: skip
+                    if buffered:
+                        # Each line's extent along axis 2 in its own loop.
+                        for a in range(n_rows):
+                            du = (ilo + a + 0.5 - px) * inv_hx
+                            cu = du * du
+                            for b in range(n_columns):
+                                line = np.uint64(a * n_columns + b)
+                                dv = (jlo0 + b + 0.5 - py) * inv_hy
+                                cv = cu + dv * dv
+                                line_q2[line] = cv
+                                line_first[line] = 0
+                                line_cells[line] = 0
+                                if cv < 1.0:
+                                    klo, khi = cell_extent(pz, math.sqrt(1.0 - cv) * hz, nz,
+                                                           periodic)
+                                    cells = max(khi - klo + 1, 0)
+                                    line_first[line] = klo
+                                    line_cells[line] = cells
+                                    count += cells
+                        buffered = count <= BUFFER
+                    if buffered:
+                        for c in range(n_depth):
+                            dw = (klo0 + c + 0.5 - pz) * inv_hz
+                            column_q2[np.uint64(c)] = dw * dw
+                        # q^2 line after line into one flat buffer, then the kernel in
+                        # one long loop, in place (it vectorises, square roots included).
+                        filled = 0
+                        for line in range(n_rows * n_columns):
+                            ul = np.uint64(line)
+                            cells = line_cells[ul]
+                            cv = line_q2[ul]
+                            first = np.uint64(line_first[ul] - klo0)
+                            start = np.uint64(filled)
+                            for m in range(cells):
+                                um = np.uint64(m)
+                                weights[start + um] = cv + column_q2[first + um]
+                            filled += cells
+                        for m in range(count):
+                            um = np.uint64(m)
+                            weights[um] = kernel_shape(index, 3, math.sqrt(weights[um]))
+                        if need_s:
+                            total = 0.0
+                            for m in range(count):
+                                total += weights[np.uint64(m)]
+                            s_raw = total * norm * cell_volume / (H * H * H)
                     elif need_s:
+                        # Too large to buffer: the kernel sum on the fly.
                         total = 0.0
-                        count = 0
                         for i in range(ilo, ihi + 1):
                             du = (i + 0.5 - px) * inv_hx
                             cu = du * du
@@ -110,21 +173,12 @@ def _make(kernel: Kernel) -> Callable[..., None]:
                                 cv = cu + dv * dv
                                 if cv >= 1.0:
                                     continue
-                                klo, khi = cell_extent(pz, math.sqrt(1.0 - cv) * hz, nz, periodic)
+                                klo, khi = cell_extent(pz, math.sqrt(1.0 - cv) * hz, nz,
+                                                       periodic)
                                 offset = klo + 0.5 - pz
-                                if buffered:
-                                    for m in range(khi - klo + 1):
-                                        dw = (offset + m) * inv_hz
-                                        w = kernel_shape(index, 3, math.sqrt(cv + dw * dw))
-                                        weights[np.uint64(count + m)] = w
-                                    count += max(khi - klo + 1, 0)
-                                else:
-                                    for m in range(khi - klo + 1):
-                                        dw = (offset + m) * inv_hz
-                                        total += kernel_shape(index, 3, math.sqrt(cv + dw * dw))
-                        if buffered:
-                            for m in range(count):  # apart from the evaluations: vectorises
-                                total += weights[np.uint64(m)]
+                                for m in range(khi - klo + 1):
+                                    dw = (offset + m) * inv_hz
+                                    total += kernel_shape(index, 3, math.sqrt(cv + dw * dw))
                         s_raw = total * norm * cell_volume / (H * H * H)
                     if do_s_out:
                         s_out[p] = s_raw
@@ -139,11 +193,41 @@ def _make(kernel: Kernel) -> Callable[..., None]:
                             continue
                         if not cut:
                             coef = coef / s_raw
-                    count = 0
+                    if buffered:
+                        source = 0
+                        for a in range(n_rows):
+                            i = ilo + a
+                            r = i % nx if periodic else i
+                            if r < row_lo or r >= row_hi:
+                                for b in range(n_columns):
+                                    source += line_cells[np.uint64(a * n_columns + b)]
+                                continue
+                            slab_row = base + (r - row_lo) * plane
+                            for b in range(n_columns):
+                                ul = np.uint64(a * n_columns + b)
+                                cells = line_cells[ul]
+                                if cells == 0:
+                                    continue
+                                first = source
+                                source += cells
+                                j = jlo0 + b
+                                jj = j % ny if periodic else j
+                                start_line = slab_row + jj * nz
+                                klo = line_first[ul]
+                                k = klo
+                                while k < klo + cells:
+                                    kk0 = k % nz if periodic else k
+                                    run = min(klo + cells - k, nz - kk0)
+                                    start = np.uint64(start_line + kk0)
+                                    src = np.uint64(first + k - klo)
+                                    for m in range(run):
+                                        um = np.uint64(m)
+                                        scratch[start + um] += coef * weights[src + um]
+                                    k += run
+                        continue
                     for i in range(ilo, ihi + 1):
                         r = i % nx if periodic else i
-                        held = r >= row_lo and r < row_hi
-                        if not held and not buffered:
+                        if r < row_lo or r >= row_hi:
                             continue
                         du = (i + 0.5 - px) * inv_hx
                         cu = du * du
@@ -157,10 +241,6 @@ def _make(kernel: Kernel) -> Callable[..., None]:
                             if cv >= 1.0:
                                 continue
                             klo, khi = cell_extent(pz, math.sqrt(1.0 - cv) * hz, nz, periodic)
-                            first = count
-                            count += max(khi - klo + 1, 0)
-                            if not held:
-                                continue
                             jj = j % ny if periodic else j
                             line = slab_row + jj * nz
                             k = klo
@@ -168,17 +248,11 @@ def _make(kernel: Kernel) -> Callable[..., None]:
                                 kk0 = k % nz if periodic else k
                                 run = min(khi - k + 1, nz - kk0)
                                 start = np.uint64(line + kk0)
-                                if buffered:
-                                    source = np.uint64(first + k - klo)
-                                    for m in range(run):
-                                        um = np.uint64(m)
-                                        scratch[start + um] += coef * weights[source + um]
-                                else:
-                                    offset = k + 0.5 - pz
-                                    for m in range(run):
-                                        dw = (offset + m) * inv_hz
-                                        w = kernel_shape(index, 3, math.sqrt(cv + dw * dw))
-                                        scratch[start + np.uint64(m)] += coef * w
+                                offset = k + 0.5 - pz
+                                for m in range(run):
+                                    dw = (offset + m) * inv_hz
+                                    w = kernel_shape(index, 3, math.sqrt(cv + dw * dw))
+                                    scratch[start + np.uint64(m)] += coef * w
                                 k += run
 
     return deposit

@@ -12,6 +12,7 @@ from __future__ import annotations
 import importlib.util
 from collections.abc import Callable
 
+import numba
 import numpy as np
 
 from sphooc.errors import InputError
@@ -25,6 +26,9 @@ PEER_KERNELS: dict[str, str] = {
     "swiftsimio-subsampled": "wendland_c2",
     "sarracen": "cubic_spline",
     "sarracen-exact": "cubic_spline",
+    # py-sphviewer2's kernel (support H) is none of sphooc's; the cubic spline is the
+    # nearest in shape, so its L1 difference includes the kernel difference.
+    "py-sphviewer2": "cubic_spline",
 }
 
 
@@ -63,12 +67,28 @@ def _sarracen(exact: bool) -> Callable[..., np.ndarray]:
     return run
 
 
+def _sphviewer2(pos: np.ndarray, hsml: np.ndarray, amounts: np.ndarray, res: int) -> np.ndarray:
+    import sphviewer2
+
+    # Its h is the support radius H; its images are [iy, ix], amount per unit area; the
+    # resolution must be a power of two (2^r_max pixels per side).
+    levels = int(np.rint(np.log2(res)))
+    if 2**levels != res:
+        raise InputError(f"py-sphviewer2 needs a power of two pixels per side, not {res}")
+    image, _ = sphviewer2.render(
+        pos[:, 0], pos[:, 1], pos[:, 2], hsml, amounts, Lbox=1.0, periodic=False,
+        r_max=levels, num_threads=numba.get_num_threads(),
+    )  # fmt: skip
+    return np.ascontiguousarray(np.asarray(image, dtype=np.float64).T)
+
+
 _ADAPTERS: dict[str, tuple[str, Callable[..., np.ndarray]]] = {
     "swiftsimio-fast": ("swiftsimio", _swiftsimio("fast")),
     "swiftsimio-renormalised": ("swiftsimio", _swiftsimio("renormalised")),
     "swiftsimio-subsampled": ("swiftsimio", _swiftsimio("subsampled")),
     "sarracen": ("sarracen", _sarracen(exact=False)),
     "sarracen-exact": ("sarracen", _sarracen(exact=True)),
+    "py-sphviewer2": ("sphviewer2", _sphviewer2),
 }
 
 
