@@ -184,6 +184,8 @@ def main() -> None:
     parser.add_argument("--baseline-label", default="before")
     parser.add_argument("--scratch", default=None, help="folder for the baseline's data")
     parser.add_argument("--repeat", type=int, default=2, help="best of this many")
+    parser.add_argument("--snapshot-repeat", type=int, default=1,
+                        help="best of this many, snapshot set")
     parser.add_argument("--child", help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.child:
@@ -198,6 +200,7 @@ def main() -> None:
             if not args.snapshot:
                 parser.error("--sets snapshot needs --snapshot FILE")
             pos, hsml, masses = _snapshot(args.snapshot, args.snapshot_n)
+            args.repeat = args.snapshot_repeat
             _table(f"snapshot set (first {args.snapshot_n} of {args.snapshot}, supports "
                    "inside the map)", pos, hsml, masses, args.snapshot_res, args)
 
