@@ -42,8 +42,11 @@ TOLERANCES = (1e-3, 1e-2, 3e-2)
 
 
 def _project(pos, hsml, masses, res, kernel, **options):
+    """A map by this process's sphooc: exact single-level SNSB unless ``options`` say."""
     from sphooc import mapper
 
+    if _multilevel_supported():  # a checkout from before levels= was single-level only
+        options = {"levels": 1, **options}
     return mapper.project(pos, hsml, masses, box=UNIT, shape=res, method="snsb",
                           kernel=kernel, **options)
 

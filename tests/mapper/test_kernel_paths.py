@@ -4,7 +4,7 @@ Each compiled kernel takes a different path by support radius H in cells: the on
 path (H < 0.5 cell, exact under SNSB), small supports of a few cells, buffered supports,
 supports wider than the grid (wrapped several times when periodic) and, in 2D, supports
 too large for the per-thread buffer (looked up twice). Each must equal the reference
-to rounding, for every kernel, periodic or not.
+to rounding, for every kernel, periodic or not (single level: ``levels=1``).
 """
 
 from __future__ import annotations
@@ -48,7 +48,7 @@ def _compare(pos, hsml, amounts, dims, axis, periodic, method, kernel) -> None:
     snsb.reference(pos, hsml, amounts, expected, geometry, kernel, (0, dims[0]), None,
                    normalised=method == "snsb")
     got = mapper.deposit(pos, hsml, amounts, np.zeros(dims), box=BOX, shape=dims,
-                         method=method, kernel=kernel, periodic=periodic, axis=axis)
+                         method=method, kernel=kernel, periodic=periodic, axis=axis, levels=1)
     scale = max(np.abs(expected).max(), 1e-300)
     np.testing.assert_allclose(got, expected, rtol=0, atol=1e-12 * scale)
 
@@ -88,7 +88,7 @@ def test_2d_unbuffered_support_matches_reference(periodic: bool) -> None:
         snsb.reference(pos, hsml, amounts, expected, geometry, "cubic_spline", (0, dims[0]),
                        None, normalised=method == "snsb")
         got = mapper.deposit(pos, hsml, amounts, np.zeros(dims), box=box, shape=dims,
-                             method=method, periodic=periodic, axis=1)
+                             method=method, periodic=periodic, axis=1, levels=1)
         np.testing.assert_allclose(got, expected, rtol=0, atol=1e-12 * np.abs(expected).max())
 
 
@@ -106,5 +106,5 @@ def test_given_s_values_and_slabs_match_reference(axis: int | None, periodic: bo
     for i0, i1 in ((0, 4), (4, 5), (5, dims[0])):
         mapper.deposit(pos, hsml, amounts, got[i0:i1], box=BOX, shape=dims,
                        kernel="wendland_c2", periodic=periodic, axis=axis, slab=(i0, i1),
-                       s_values=s)
+                       s_values=s, levels=1)
     np.testing.assert_allclose(got, expected, rtol=0, atol=1e-12 * np.abs(expected).max())
