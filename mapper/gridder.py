@@ -561,7 +561,9 @@ class Gridder:
                 "(mapper.distributed.grid_to_zarr writes the parts of a grid)"
             )
         grid = self.result()
-        meta = {**store_attributes(self.target, self.method, self.kernel), **(attributes or {})}
+        meta = {**store_attributes(self.target, self.method, self.kernel),
+                "levels": "auto" if self.levels is None else self.levels,
+                "tolerance": self.tolerance, **(attributes or {})}
         chunks = default_chunks(self.shape, 8, rows=self.layout.rows)
         return write_grid(path, grid, chunks=chunks, attributes=meta, overwrite=overwrite)
 

@@ -351,7 +351,9 @@ class MethodInfo:
         grid axis 0) for the windows. The slab drivers hand a particle to every slab
         within this reach (:func:`support_reach`).
     levels : int
-        Grid levels it deposits on (1: the target grid alone).
+        Grid levels it deposits on by itself (1: the target grid alone). The kernel
+        methods of :data:`mapper.multilevel.LEVEL_METHODS` add coarser levels on top
+        when asked (``levels=`` of the entry points, :mod:`mapper.multilevel`).
     """
 
     name: str
