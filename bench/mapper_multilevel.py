@@ -96,7 +96,7 @@ def calibrate(ndim: int, trials: int = 8, seed: int = 1) -> None:
     rng = np.random.default_rng(seed)
     for kernel in KERNEL_NAMES:
         for support in (4, 6, 8, 12) if ndim == 2 else (4, 6, 8):
-            plan = multilevel.LevelPlan(geometry, "snsb", float(support), 3)
+            plan = multilevel.LevelPlan(geometry, "snsb", float(support), 3, METHODS)
             worst = 0.0
             for _ in range(trials):
                 level = 1 if ndim == 3 else int(rng.integers(1, 4))

@@ -92,7 +92,7 @@ def _partial(
     pos, hsml, amount = validate_chunk(index, (positions, smoothing_lengths, amounts))
     pos = target.view(pos)
     geometry = target.geometry
-    plan = multilevel.make_plan(geometry, method, levels, tolerance, kernel)
+    plan = snsb.level_plan(geometry, method, levels, tolerance, kernel)
     out = np.zeros((rows[1] - rows[0], *geometry.shape[1:]))
     level = np.zeros(pos.shape[0], dtype=np.int64)
     if plan is not None:
@@ -154,7 +154,7 @@ def _finish(
 ) -> np.ndarray:
     # Carry the summed coarse levels down into the slab.
     out = fields[0]
-    plan = multilevel.make_plan(target.geometry, method, levels, tolerance, kernel)
+    plan = snsb.level_plan(target.geometry, method, levels, tolerance, kernel)
     if plan is not None:
         coarse = {}
         for lev, field in enumerate(fields[1:], start=1):

@@ -210,8 +210,8 @@ class Gridder:
             raise InputError("keep_s_values: only a gridder of the whole axis keeps S values")
         self.levels = multilevel.check_levels(levels)
         self.tolerance = multilevel.check_tolerance(tolerance)
-        self._plan = multilevel.make_plan(self.geometry, self.method, self.levels,
-                                          self.tolerance, self.kernel)
+        self._plan = snsb.level_plan(self.geometry, self.method, self.levels, self.tolerance,
+                                     self.kernel)
         # Coarse lattices by level: (ooc array of the held lattice rows, (r0, r1, wrap)).
         self._coarse: dict[int, tuple[Any, tuple[int, int, bool]]] = {}
         self._manager = manager if manager is not None else ooc.get_manager()

@@ -39,7 +39,9 @@ map from the single-level one (see :func:`support_cells` for the calibration).
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -181,12 +183,16 @@ class LevelPlan:
         ``K`` cells.
     max_level : int
         The coarsest level used (0: single level).
+    methods : Mapping
+        The registry of single-level methods (:data:`mapper.snsb.METHODS`) whose
+        deposits make every level (passed in: this module sits below the registry).
     """
 
     geometry: Geometry
     method: str
     support: float
     max_level: int
+    methods: Mapping[str, Any]
 
     def lattice(self, level: int) -> Lattice:
         """The coarse lattice of ``level`` (>= 1)."""
@@ -312,9 +318,7 @@ class LevelPlan:
         (unwrapped; at most the whole lattice); the single-level method of
         :data:`LEVEL_METHODS` deposits it.
         """
-        from sphooc.mapper.snsb import METHODS
-
-        deposit = METHODS[LEVEL_METHODS[self.method]].deposit
+        deposit = self.methods[LEVEL_METHODS[self.method]].deposit
         radius = self.support_radii(hsml)
         m0 = lattice.geometry.shape[0]
         r0, r1 = rows
@@ -407,7 +411,12 @@ def _max_level(geometry: Geometry) -> int:
 
 
 def make_plan(
-    geometry: Geometry, method: str, levels: int | None, tolerance: float, kernel: str
+    geometry: Geometry,
+    method: str,
+    levels: int | None,
+    tolerance: float,
+    kernel: str,
+    methods: Mapping[str, Any],
 ) -> LevelPlan | None:
     """The level plan of a map, or None when it is made on one level.
 
@@ -423,6 +432,8 @@ def make_plan(
         Target relative L1 difference from the single-level map.
     kernel : str
         SPH kernel name (the level rule depends on its shape).
+    methods : Mapping
+        The single-level registry, :data:`mapper.snsb.METHODS`.
     """
     if method not in LEVEL_METHODS or levels == 1:
         return None
@@ -431,7 +442,8 @@ def make_plan(
         top = min(top, levels - 1)
     if top == 0:
         return None
-    return LevelPlan(geometry, method, support_cells(tolerance, geometry.ndim, kernel), top)
+    return LevelPlan(geometry, method, support_cells(tolerance, geometry.ndim, kernel), top,
+                     methods)
 
 
 def deposit_levels(
@@ -461,14 +473,12 @@ def deposit_levels(
     s_values : numpy.ndarray or None
         S values of the particles on the target grid (used for level 0 only).
     """
-    from sphooc.mapper.snsb import METHODS
-
     level = plan.levels_of(pos, hsml)
     fine = np.flatnonzero(level == 0)
     if fine.size:
         s_fine = None if s_values is None else s_values[fine]
-        METHODS[plan.method].deposit(pos[fine], hsml[fine], amounts[fine], out, plan.geometry,
-                                     kernel, slab, s_fine)
+        plan.methods[plan.method].deposit(pos[fine], hsml[fine], amounts[fine], out,
+                                          plan.geometry, kernel, slab, s_fine)
     coarse: dict[int, tuple[np.ndarray, tuple[int, int, bool]]] = {}
     for lev in range(1, plan.max_level + 1):
         members = np.flatnonzero(level == lev)

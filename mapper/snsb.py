@@ -61,6 +61,7 @@ __all__ = [
     "cut_and_counted",
     "deposit",
     "deposit_checked",
+    "level_plan",
     "method_help",
     "s_values_checked",
     "support_reach",
@@ -480,8 +481,8 @@ def deposit_checked(
     rows = check_slab(slab, geometry)
     out = check_out(out, geometry, rows)
     check_periodic_positions(pos, geometry)
-    plan = multilevel.make_plan(geometry, method, multilevel.check_levels(levels),
-                                multilevel.check_tolerance(tolerance), kernel)
+    plan = level_plan(geometry, method, multilevel.check_levels(levels),
+                      multilevel.check_tolerance(tolerance), kernel)
     if pos.shape[0] == 0:
         return out
     if s_values is not None:
@@ -493,6 +494,13 @@ def deposit_checked(
     else:
         multilevel.deposit_levels(plan, pos, hsml, amounts, out, kernel, rows, s_values)
     return out
+
+
+def level_plan(
+    geometry: Geometry, method: str, levels: int | None, tolerance: float, kernel: str
+) -> multilevel.LevelPlan | None:
+    """:func:`mapper.multilevel.make_plan` over this registry (None: one level)."""
+    return multilevel.make_plan(geometry, method, levels, tolerance, kernel, METHODS)
 
 
 def s_values_checked(

@@ -51,7 +51,7 @@ def test_levels_one_is_the_single_level_deposit_bitwise():
 
 def test_large_supports_go_to_coarse_levels():
     plan = multilevel.make_plan(mapper.Target.projection(BOX, 256, periodic=True).geometry,
-                                "snsb", None, 1e-3, "cubic_spline")
+                                "snsb", None, 1e-3, "cubic_spline", METHODS)
     cells = np.array([1.0, 10.0, 20.0, 40.0, 100.0])
     level = plan.levels_of(np.full((5, 3), 0.5), cells / 256)
     assert level[0] == 0
