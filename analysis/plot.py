@@ -48,6 +48,9 @@ _MARGINS = (1.0, 1.5, 0.75, 0.55)
 # Rows colour-mapped and drawn at once: matplotlib's float32 RGBA copies of a strip of
 # 2048 columns take about 6 MiB.
 _TILE_ROWS = 64
+# PDF and SVG keep each strip's image (RGBA, then RGB and its compressed copy) until
+# the file is written: measured 6 bytes per image pixel above PNG at 2048^2.
+_VECTOR_BYTES_PER_PIXEL = 8
 _MPC_FROM_KPC = 1e4
 _MIN_COLOURBAR_INCHES = 3.0
 
@@ -248,7 +251,7 @@ def default_dpi(shape: Sequence[int], max_pixels: int | None = DEFAULT_MAX_PIXEL
 
 
 def figure_bytes(shape: Sequence[int], dpi: float | None = None,
-                 max_pixels: int | None = DEFAULT_MAX_PIXELS) -> int:
+                 max_pixels: int | None = DEFAULT_MAX_PIXELS, suffix: str = ".png") -> int:
     """Estimated memory of drawing a map of ``shape`` (bytes), the map not counted.
 
     Parameters
@@ -259,13 +262,16 @@ def figure_bytes(shape: Sequence[int], dpi: float | None = None,
         Image pixels per inch (default :func:`default_dpi`).
     max_pixels : int or None
         As for :func:`figure_pixels`.
+    suffix : str
+        The figure's format (``.png``, ``.pdf``, ``.svg``).
 
     Returns
     -------
     int
         8 bytes per pixel of the whole figure (the canvas and its encoded copy), 4 per
         drawn map pixel (its colours) and the float32 RGBA copies matplotlib makes of
-        one strip of rows.
+        one strip of rows; for PDF and SVG, which hold every strip's image until the
+        file is written, 8 more per drawn image pixel.
     """
     block, magnify, _ = figure_pixels(shape, max_pixels)
     if dpi is None:
@@ -275,7 +281,9 @@ def figure_bytes(shape: Sequence[int], dpi: float | None = None,
     height = max(drawn_b * magnify, _MIN_COLOURBAR_INCHES * dpi) + (
         _MARGINS[2] + _MARGINS[3]) * dpi
     strip = 3 * 16 * drawn_a * magnify * _TILE_ROWS * magnify
-    return int(8 * width * height + 4 * drawn_a * drawn_b + strip)
+    vector = _VECTOR_BYTES_PER_PIXEL * drawn_a * drawn_b * magnify**2 if suffix.lower() in (
+        ".pdf", ".svg") else 0
+    return int(8 * width * height + 4 * drawn_a * drawn_b + strip + vector)
 
 
 def _block_means(values: np.ndarray, block: int) -> np.ndarray:
@@ -507,6 +515,10 @@ def save_map_figure(
     inner = max(max(h for _, h in sizes), _MIN_COLOURBAR_INCHES)
     height = inner + bottom + top
     figure = plt.figure(figsize=(width, height), dpi=dpi)
+    # PDF and SVG would composite the strips into one image of the whole map first,
+    # through float RGBA copies at full resolution (20 bytes per pixel more than PNG,
+    # bench/figure_memory.py); each strip goes into the file as an image of its own.
+    figure.suppressComposite = True
     try:
         offset = 0.0
         for index, (map_, (w, h)) in enumerate(zip(maps, sizes, strict=True)):

@@ -47,8 +47,18 @@ _SUBINTERVALS = 16
 _ORDER = 20
 
 
+# Nodes of the table evaluated together: the quadrature's temporaries are (nodes,
+# _ORDER) arrays, so all 2^16 at once took about 65 MiB beside a command's budget.
+_NODES_AT_ONCE = 4096
+
+
 def _projected_nodes(name: str, b: np.ndarray) -> np.ndarray:
     """w2D(b) for ``b`` in (0, 1) by Gauss-Legendre in s, with l = b sinh(s)."""
+    return np.concatenate([_projected_nodes_at_once(name, b[i:i + _NODES_AT_ONCE])
+                           for i in range(0, b.size, _NODES_AT_ONCE)] or [np.zeros(0)])
+
+
+def _projected_nodes_at_once(name: str, b: np.ndarray) -> np.ndarray:
     nodes, weights = roots_legendre(_ORDER)
     total = np.zeros(b.size)
     for qa, qb in itertools.pairwise(_BREAKS):

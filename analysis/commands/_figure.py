@@ -95,12 +95,13 @@ def figure_options(args: argparse.Namespace, out: Path, shape: tuple[int, int],
     if args.log and args.vmin is not None and args.vmin <= 0:
         raise InputError(f"--vmin must be positive with --log, got {args.vmin:g}")
     longest = max(shape)
+    suffix = out.suffix.lower()
     dpi = args.dpi
     if args.full_resolution:
         max_pixels = None
-        if dpi is None and figure_bytes(shape, None, None) > limit:
+        if dpi is None and figure_bytes(shape, None, None, suffix) > limit:
             dpi = 100.0  # smaller text before refusing
-        need = figure_bytes(shape, dpi, None)
+        need = figure_bytes(shape, dpi, None, suffix)
         if need > limit:
             raise InputError(
                 f"--full-resolution: a figure of {shape[0]}x{shape[1]} map pixels needs about "
@@ -109,11 +110,11 @@ def figure_options(args: argparse.Namespace, out: Path, shape: tuple[int, int],
             )
     else:
         block = first = math.ceil(longest / DEFAULT_MAX_PIXELS)
-        if dpi is None and figure_bytes(shape, None, math.ceil(longest / block)) > limit:
+        if dpi is None and figure_bytes(shape, None, math.ceil(longest / block), suffix) > limit:
             dpi = 100.0  # smaller text before fewer pixels
-        while figure_bytes(shape, dpi, math.ceil(longest / block)) > limit:
+        while figure_bytes(shape, dpi, math.ceil(longest / block), suffix) > limit:
             if math.ceil(longest / block) <= _SMALLEST_FIGURE:
-                need = figure_bytes(shape, dpi, math.ceil(longest / block))
+                need = figure_bytes(shape, dpi, math.ceil(longest / block), suffix)
                 print(f"figure: about {need / 2**20:.1f} MiB even at {_SMALLEST_FIGURE} "
                       f"pixels per side, above the memory budget of {limit / 2**20:.2f} MiB")
                 break

@@ -165,16 +165,28 @@ def _peak_mib(arguments: list[str]) -> float:
     return int(done.stdout.split()[-1]) / 1024
 
 
+@pytest.fixture(scope="module")
+def map_command_baseline(shared_data: Path, tmp_path_factory) -> float:
+    """Peak RSS (MiB) of the interpreter with everything a map command loads, and a map
+    too small to count."""
+    out = tmp_path_factory.mktemp("baseline") / "small.npy"
+    return _peak_mib(["project", str(shared_data / LCDM), "--resolution", "16",
+                      "--memory-limit", "64MiB", "--out", str(out)])
+
+
 @pytest.mark.slow
-def test_png_of_a_2048_map_stays_within_the_budget(shared_data: Path, tmp_path: Path) -> None:
-    snapshot = str(shared_data / LCDM)
-    # The interpreter with everything a map command loads, and a map too small to count.
-    baseline = _peak_mib(["project", snapshot, "--resolution", "16", "--memory-limit", "64MiB",
-                          "--out", str(tmp_path / "small.npy")])
-    out = tmp_path / "big.png"
-    peak = _peak_mib(["project", snapshot, "--resolution", "2048", "--memory-limit", "64MiB",
-                      "--out", str(out)])
-    assert peak <= 64 + baseline + 64, (peak, baseline)
-    # At full resolution: 2048 x 2048 map pixels in the image.
-    height, width = mpimg.imread(out).shape[:2]
-    assert width >= 2048 and height >= 2048
+@pytest.mark.parametrize("suffix", [".png", ".pdf", ".svg"])
+def test_figure_of_a_2048_map_stays_within_the_budget(shared_data: Path, tmp_path: Path,
+                                                      map_command_baseline: float,
+                                                      suffix: str) -> None:
+    out = tmp_path / f"big{suffix}"
+    peak = _peak_mib(["project", str(shared_data / LCDM), "--resolution", "2048",
+                      "--memory-limit", "64MiB", "--out", str(out)])
+    assert peak <= 64 + map_command_baseline + 64, (peak, map_command_baseline)
+    if suffix == ".png":
+        # At full resolution: 2048 x 2048 map pixels in the image.
+        height, width = mpimg.imread(out).shape[:2]
+        assert width >= 2048 and height >= 2048
+    else:
+        head = out.read_bytes()[:5]
+        assert head == (b"%PDF-" if suffix == ".pdf" else b"<?xml")

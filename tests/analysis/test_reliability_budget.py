@@ -3,7 +3,10 @@
 The baseline is the peak RSS of ``sphooc info`` on the same file, which imports what
 the commands import and allocates nothing large. Peaks are the children's maximum RSS
 (``getrusage(RUSAGE_CHILDREN)`` is cumulative, so every command runs from a fresh
-measuring process). Figures are not measured here (``.npy`` and ``.csv`` outputs).
+measuring process). Every command first runs once on a tiny grid, unmeasured, so that
+numba's on-disk cache holds its kernels: a first compilation (a fresh checkout) takes
+LLVM's memory, 40 MiB more, which is no part of the command's budget. Figures are
+measured in ``test_figures_budget.py`` (``.npy`` and ``.csv`` outputs here).
 """
 
 from __future__ import annotations
@@ -48,18 +51,35 @@ def baseline(snapshot):
     return _peak("info", snapshot)
 
 
-@pytest.mark.slow
-@pytest.mark.parametrize("command", [
+COMMANDS = [
     ["project", "--resolution", "512", "--out", "{T}/p.npy"],
     ["grid", "--resolution", "96", "--out", "{T}/g.zarr"],
     ["halos", "--out", "{T}/c.hdf5"],
     ["profile", "--halo", "0", "--species", "dm", "--field", "density", "--out", "{T}/r.csv"],
     ["power", "--resolution", "32", "--out", "{T}/pw.csv"],
-])
-def test_peak_memory_of_each_command(snapshot, baseline, tmp_path, command):
+    ["power", "--resolution", "128", "--out", "{T}/pw.csv"],  # out of core
+]
+IDS = ["project-512", "grid-96", "halos", "profile", "power-32", "power-128"]
+
+
+@pytest.fixture(scope="module")
+def compiled(snapshot, tmp_path_factory):
+    """Each command once on a tiny grid, so that its kernels are in numba's cache."""
+    work = tmp_path_factory.mktemp("warm")
+    for name, *options in COMMANDS:
+        options = [o.format(T=work) for o in options]
+        if "--resolution" in options:
+            options[options.index("--resolution") + 1] = "8"
+        _peak(name, snapshot, *options, "--memory-limit", str(BUDGET))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("command", COMMANDS, ids=IDS)
+def test_peak_memory_of_each_command(snapshot, compiled, baseline, tmp_path, command):
     name, *options = command
     options = [o.format(T=tmp_path) for o in options]
     peak = _peak(name, snapshot, *options, "--memory-limit", str(BUDGET))
+    print(f"{name}: peak {peak / 2**20:.1f} MiB, baseline {baseline / 2**20:.1f} MiB")
     assert peak <= BUDGET + baseline + SLACK, (
         f"{name}: peak {peak >> 20} MiB, baseline {baseline >> 20} MiB, "
         f"budget {BUDGET >> 20} MiB"
