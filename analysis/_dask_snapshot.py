@@ -48,6 +48,8 @@ _MAX_TASK_ROWS = 1 << 20
 _TASKS_PER_THREAD = 4
 # Sources whose rows a worker reads from the files itself (or computes from such rows).
 _STORED = (HDF5DatasetSource, BinarySource, ConstantSource)
+# Connect and comm timeouts of a local cluster: generous, for a loaded machine.
+_LOCAL_TIMEOUT = "300s"
 
 
 class _RowRange(RowSource):
@@ -449,6 +451,7 @@ def local_cluster(workers: int) -> Iterator[Any]:
     """
     import os
 
+    import dask
     from distributed import Client, LocalCluster
 
     if int(workers) < 1:
@@ -456,11 +459,14 @@ def local_cluster(workers: int) -> Iterator[Any]:
     cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (
         os.cpu_count() or 1)
     share = str(max(1, cores // int(workers)))
-    # Only errors of the cluster's own logs reach stderr (not its shutdown chatter).
-    with LocalCluster(n_workers=int(workers), threads_per_worker=1, processes=True,
-                      dashboard_address=None, env={"NUMBA_NUM_THREADS": share},
-                      silence_logs=logging.ERROR,
-                      scheduler_kwargs={"dashboard": False,
-                                        "dashboard_address": "127.0.0.1:0"}) as cluster, \
+    # Only errors of the cluster's own logs reach stderr (not its shutdown chatter);
+    # workers that start slowly on a busy machine still join.
+    with dask.config.set({"distributed.comm.timeouts.connect": _LOCAL_TIMEOUT,
+                          "distributed.comm.timeouts.tcp": _LOCAL_TIMEOUT}), \
+            LocalCluster(n_workers=int(workers), threads_per_worker=1, processes=True,
+                         dashboard_address=None, env={"NUMBA_NUM_THREADS": share},
+                         silence_logs=logging.ERROR,
+                         scheduler_kwargs={"dashboard": False,
+                                           "dashboard_address": "127.0.0.1:0"}) as cluster, \
             Client(cluster, set_as_default=False) as client:
         yield client

@@ -377,9 +377,11 @@ def test_the_cli_starts_and_closes_a_local_cluster(gadget4, tmp_path, capsys, mo
     monkeypatch.setattr(_dask_snapshot, "local_cluster", recorded)
     # Worker processes: the plan, the derived Temperature and the tasks travel pickled.
     out = tmp_path / "grid.npy"
-    assert main(["grid", str(gadget4), "--resolution", "8", "--field", "Temperature",
-                 "--workers", "2", "--out", str(out)]) == 0
-    assert "wrote" in capsys.readouterr().out
+    status = main(["grid", str(gadget4), "--resolution", "8", "--field", "Temperature",
+                   "--workers", "2", "--out", str(out)])
+    printed = capsys.readouterr()
+    assert status == 0, printed.err
+    assert "wrote" in printed.out
     assert started["client"].status == "closed"
     # Two workers share the cores: their kernels do not oversubscribe them.
     share = str(max(1, len(os.sched_getaffinity(0)) // 2))
