@@ -37,7 +37,7 @@ import numba
 import numpy as np
 
 UNIT = ((0.0, 1.0), (0.0, 1.0), (0.0, 1.0))
-KERNELS = ("cubic_spline", "wendland_c2")
+KERNELS = ["cubic_spline", "wendland_c2"]
 TOLERANCES = (1e-3, 1e-2, 3e-2)
 
 
@@ -138,7 +138,7 @@ def _table(label, pos, hsml, masses, res, args) -> None:
             env = dict(os.environ, PYTHONPATH=args.baseline)
             out = subprocess.run(
                 [sys.executable, os.path.abspath(__file__), "--child", data,
-                 "--repeat", str(args.repeat)],
+                 "--repeat", str(args.repeat), "--kernels", *KERNELS],
                 env=env, check=True, capture_output=True, text=True,
             ).stdout  # fmt: skip
             timings = json.loads(out.strip().splitlines()[-1])
@@ -162,8 +162,8 @@ def _table(label, pos, hsml, masses, res, args) -> None:
                        image.sum() / res**2 / total - 1.0), flush=True)
     peers = available_peers() if args.peers is None else args.peers
     for name in peers:
-        if name.startswith("sarracen"):
-            continue  # minutes per map at these sizes
+        if name.startswith("sarracen") or PEER_KERNELS[name] not in exact:
+            continue  # minutes per map at these sizes, or no exact map to compare with
         best, image = _timed(lambda p, h, m, name=name: peer_projection(name, p, h, m, res),
                              pos, hsml, masses, args.repeat)
         reference = exact[PEER_KERNELS[name]]
@@ -189,8 +189,11 @@ def main() -> None:
     parser.add_argument("--repeat", type=int, default=2, help="best of this many")
     parser.add_argument("--snapshot-repeat", type=int, default=1,
                         help="best of this many, snapshot set")
+    parser.add_argument("--kernels", nargs="+", default=KERNELS,
+                        help="kernels of the exact maps (the peers need theirs)")
     parser.add_argument("--child", help=argparse.SUPPRESS)
     args = parser.parse_args()
+    KERNELS[:] = args.kernels
     if args.child:
         _child(args)
         return
