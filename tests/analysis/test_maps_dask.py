@@ -214,6 +214,19 @@ def test_project_equals_in_process(client, gadget4, field, view):
 
 
 @pytest.mark.slow
+@pytest.mark.parametrize("levels", [1, "auto"])
+def test_levels_and_tolerance_reach_the_workers(client, gadget4, levels):
+    # At 96^2 the supports span up to 14 pixels: "auto" deposits them on coarse levels.
+    gas = sphooc.load(gadget4).gas
+    options = {"resolution": 96, "levels": levels, "tolerance": 1e-2}
+    expected = maps.project(gas, **options)
+    _check_equal(maps.project(gas, client=client, **options), expected)
+    if levels == "auto":
+        single = maps.project(gas, resolution=96, levels=1)
+        assert _relative(expected, single) > TOLERANCE  # the levels made a difference
+
+
+@pytest.mark.slow
 @pytest.mark.parametrize("case", ["mask", "sphere", "rows", "chained"])
 def test_selections_equal_in_process(client, gadget4, case):
     species = _selection_cases(sphooc.load(gadget4))[case]
