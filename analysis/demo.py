@@ -149,8 +149,8 @@ def run_demo(out: str | Path = "sphooc-demo", *, memory_limit: str | int = "4MiB
         files.append(out / "halo_0_dm_profile.csv")
         done()
 
-        # The spectrum's grid and FFT are held in memory: they get a budget of their own
-        # (kinetic_power_spectrum refuses to exceed the one it is given).
+        # The spectrum's grid and FFT get a budget of their own, in which they fit in
+        # memory: faster than the out-of-core FFT that the 4 MiB budget would take.
         done = _step("gas kinetic power spectrum (SNSB, 64^3, in memory under 64 MiB)", say)
         with ooc.MemoryManager("64MiB", swap_dir=out) as spectrum_manager:
             spectrum = kinetic_power_spectrum(load(snapshot_path, manager=spectrum_manager),
