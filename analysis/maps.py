@@ -9,6 +9,7 @@ particles nor (for grids) the result need to fit the memory budget.
 
 from __future__ import annotations
 
+import contextlib
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from functools import partial
@@ -418,7 +419,7 @@ def _mapped(
     method: str,
     kernel: str | None,
     manager: Any,
-    progress: bool | None,
+    progress: Any,
     rotation: np.ndarray | None = None,
     center: Any = None,
     client: Any = None,
@@ -462,30 +463,37 @@ def _mapped(
     if manager is None:
         manager = species.manager  # the snapshot's budget, else (None) the default
 
+    is_density = field_name == "Density"
+    # One pass for a density, two (mass, then mass times the field) for other fields;
+    # on Dask the workers deposit (no report here).
+    reporter, owned = _reporter(None if client is not None else progress,
+                                (n_particles or 0) * (1 if is_density else 2),
+                                "project" if axis is not None else "grid", ndim, kernel_name)
+
     def run(chunks: Iterator[tuple[np.ndarray, np.ndarray, np.ndarray]]) -> Any:
         return map_chunks(chunks, target, method=method, kernel=kernel_name, manager=manager,
-                          progress=progress, levels=levels, tolerance=tolerance)
+                          progress=reporter, levels=levels, tolerance=tolerance)
     length = _unit_of(species, "Coordinates")
     mass = _unit_of(species, "Masses")
     per_cell = length ** ndim
-    is_density = field_name == "Density"
     if not is_density and field_name not in species:
         # Before any work: raises the KeyError naming the file and field.
         species[field_name]
     mass_in_region = [0.0]
-    if client is None:
-        total = run(_chunks(species, None, mass_in_region, region, periodic, view))
-        weighted = None if is_density else run(_chunks(species, field_name, view=view))
-    else:
-        # The same chunks, read and deposited by the workers, each its own rows.
-        rows = partial(_rows_for_map, value_field=None if is_density else field_name,
-                       region=region, periodic=periodic, transformed=view is not None,
-                       rotation=rotation, center=center)
-        maps, (mass_in_region[0],) = _dask_snapshot.map_rows(
-            client, plan, rows, target, method=method, kernel=kernel_name,
-            amounts=["Masses"] if is_density else ["Masses", f"Masses * {field_name}"],
-            n_values=1, manager=manager, levels=levels, tolerance=tolerance)
-        total, weighted = maps[0], None if is_density else maps[1]
+    with reporter if owned else contextlib.nullcontext():
+        if client is None:
+            total = run(_chunks(species, None, mass_in_region, region, periodic, view))
+            weighted = None if is_density else run(_chunks(species, field_name, view=view))
+        else:
+            # The same chunks, read and deposited by the workers, each its own rows.
+            rows = partial(_rows_for_map, value_field=None if is_density else field_name,
+                           region=region, periodic=periodic, transformed=view is not None,
+                           rotation=rotation, center=center)
+            maps, (mass_in_region[0],) = _dask_snapshot.map_rows(
+                client, plan, rows, target, method=method, kernel=kernel_name,
+                amounts=["Masses"] if is_density else ["Masses", f"Masses * {field_name}"],
+                n_values=1, manager=manager, levels=levels, tolerance=tolerance)
+            total, weighted = maps[0], None if is_density else maps[1]
     if is_density:
         code_unit = (mass / per_cell).decompose()
         values = total
@@ -540,6 +548,20 @@ def _scan_on_dask(client: Any, plan: Any, species: Any, box: Any) -> tuple[int, 
     return count, lambda: _box_around(species, low, high)
 
 
+def _reporter(progress: Any, total: int, desc: str, ndim: int,
+              kernel: str) -> tuple[Any, bool]:
+    """The progress reporter of a map (counting particles over every pass), and
+    whether it is made here (and closed here)."""
+    from sphooc.mapper.jit_cache import deposit_kernels_cached
+    from sphooc.ooc.progress import as_progress
+
+    reporter, owned = as_progress(progress, total=total, desc=desc)
+    if owned and reporter.enabled and not deposit_kernels_cached(ndim, kernel):
+        reporter.note(f"{desc}: compiling the binning kernels for this machine (once: "
+                      "later runs load them from numba's cache)")
+    return reporter, owned
+
+
 def _ratio(numerator: Any, denominator: Any) -> Any:
     # Gridder results (in core or not): divide block by block in place.
     for (start, stop, top), (_, _, bottom) in zip(
@@ -570,7 +592,7 @@ def project(
     method: str = "snsb",
     kernel: str | None = None,
     manager: Any = None,
-    progress: bool | None = None,
+    progress: Any = None,
     rotation: Any = None,
     los: Any = None,
     up: Any = None,
@@ -607,8 +629,9 @@ def project(
     manager : ooc.MemoryManager, optional
         Memory budget for the streaming; when omitted, the snapshot's (``load(...,
         manager=m)``), else the process default.
-    progress : bool, optional
-        Show a progress bar (default: for long inputs on a terminal).
+    progress : bool or ooc.progress.Progress, optional
+        Report particles done, rate and time left on stderr (a bar on a terminal,
+        else a line every 15 s, ``$SPHOOC_PROGRESS_INTERVAL``); quiet by default.
     rotation : array_like, optional
         3x3 orthonormal matrix whose rows are the view's axes in simulation
         coordinates: positions become ``R (r - center) + center`` before the
@@ -684,7 +707,7 @@ def grid(
     method: str = "snsb",
     kernel: str | None = None,
     manager: Any = None,
-    progress: bool | None = None,
+    progress: Any = None,
     client: Any = None,
     levels: int | str = "auto",
     tolerance: float = 1e-3,

@@ -50,6 +50,16 @@ def _block_rows_under(source: Any, block_bytes: int) -> int:
     return max(1, min(_MANAGED_BLOCK_BYTES, int(block_bytes)) // row_bytes)
 
 
+def _scan(species: Snapshot, sources: list[Any],
+          block_rows: int | None) -> Iterator[tuple[int, int, list[np.ndarray]]]:
+    """Every row of ``sources`` in order, chunk by chunk, under the snapshot's budget."""
+    from sphooc.ooc.scan import scan
+
+    manager = species._store.manager
+    return scan(sources, chunk_rows=block_rows,
+                manager=manager if manager is not None else ooc.get_manager())
+
+
 class _Store:
     """What all views of one loaded snapshot share: its description and open arrays."""
 
@@ -541,6 +551,11 @@ class Species(Snapshot):
             Code-unit values of each field for the same rows.
         """
         fields = [self[name] for name in names]
+        if fields and self.rows is None:
+            # Every row, in order: one pass over the files, read ahead of use.
+            for _, _, arrays in _scan(self, [f.spec.source for f in fields], block_rows):
+                yield dict(zip(names, arrays, strict=True))
+            return
         if block_rows is None:
             block_rows = min(_block_rows_for(f.spec.source) for f in fields) if fields else 1
         iterators = [f.iter_blocks(block_rows) for f in fields]
@@ -641,21 +656,15 @@ class Field(LazyColumn):
         Yields
         ------
         (int, int, numpy.ndarray)
-            ``start, stop`` positions in the selection and the code-unit values. Without
-            ``block_rows`` on an unfiltered field the array is the pinned managed block
-            itself: valid until the next step (copy it to keep it), not to be written.
+            ``start, stop`` positions in the selection and the code-unit values. On an
+            unfiltered field the array is a buffer of a one-pass scan
+            (:func:`ooc.scan.scan`, read ahead of use): valid until the next step (copy
+            it to keep it).
         """
         index = self.species.rows
-        array = self.managed
         if index is None:
-            if block_rows is None:
-                yield from array.iter_blocks(const=True)
-                return
-            step = block_rows or _block_rows_for(self.spec.source)
-            total = self.spec.source.shape[0]
-            for start in range(0, total, step):
-                stop = min(start + step, total)
-                yield start, stop, np.asarray(array[start:stop])
+            for start, stop, (rows,) in _scan(self.species, [self.spec.source], block_rows):
+                yield start, stop, rows
             return
         step = block_rows or _block_rows_for(self.spec.source)
         for start in range(0, len(index), step):

@@ -17,7 +17,7 @@ import numpy as np
 from sphooc.errors import InputError
 from sphooc.mapper._checks import check_particles
 
-__all__ = ["Chunk", "iter_chunks", "n_chunks_hint", "validate_chunk"]
+__all__ = ["Chunk", "iter_chunks", "n_chunks_hint", "n_particles_hint", "validate_chunk"]
 
 Chunk = tuple[np.ndarray, np.ndarray, np.ndarray]
 
@@ -97,6 +97,18 @@ def n_chunks_hint(chunks: Any) -> int | None:
         return len(chunks)
     except TypeError:
         return None
+
+
+def n_particles_hint(chunks: Any) -> int | None:
+    """Number of particles in ``chunks`` when it can be known without reading them."""
+    if _is_array_triple(chunks):
+        return int(chunks[0].shape[0])
+    if isinstance(chunks, list | tuple):
+        try:
+            return sum(int(np.shape(chunk[0])[0]) for chunk in chunks)
+        except (TypeError, IndexError, ValueError):
+            return None
+    return None
 
 
 def iter_chunks(chunks: Iterable[Any] | tuple[Any, Any, Any]) -> Iterator[Any]:

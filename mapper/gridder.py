@@ -22,6 +22,7 @@ decomposition of :func:`mapper.distributed.grid_to_zarr`: one gridder per part.
 
 from __future__ import annotations
 
+import contextlib
 import math
 from collections.abc import Iterable
 from types import TracebackType
@@ -33,7 +34,7 @@ from sphooc import ooc
 from sphooc.errors import InputError
 from sphooc.mapper import multilevel, snsb
 from sphooc.mapper._checks import Geometry, check_kernel
-from sphooc.mapper._chunks import iter_chunks, n_chunks_hint, validate_chunk
+from sphooc.mapper._chunks import iter_chunks, n_particles_hint, validate_chunk
 from sphooc.mapper._slabs import SlabLayout, members_of_ranges, slab_ranges
 from sphooc.mapper.target import Target, as_target
 
@@ -61,8 +62,6 @@ _SLAB_FRACTION = 1.0 / 16.0
 _BUCKET_PARTICLES = 1 << 15
 # Particles handed to one slab-deposit call (at most about 12 MiB of records).
 _DEPOSIT_BATCH = 1 << 18
-# Inputs of at least this many chunks (or of unknown length) show a progress bar.
-_PROGRESS_MIN_CHUNKS = 16
 
 
 def default_slab_rows(shape: tuple[int, ...], limit: int) -> int:
@@ -683,22 +682,17 @@ def _free(block: Any) -> None:
 def _run(
     chunks: Any,
     *,
-    progress: bool | None,
+    progress: Any,
     **options: Any,
 ) -> Any:
-    from tqdm.auto import tqdm
+    from sphooc.ooc.progress import as_progress
 
-    hint = n_chunks_hint(chunks)
-    show = progress if progress is not None else (hint is None or hint >= _PROGRESS_MIN_CHUNKS)
-    with Gridder(**options) as gridder:
-        # disable=None lets tqdm hide itself when stderr is not a terminal.
-        bar = tqdm(total=hint, unit="chunk", disable=None if show else True, leave=False)
-        try:
-            for chunk in iter_chunks(chunks):
-                gridder.add_chunk(chunk)
-                bar.update()
-        finally:
-            bar.close()
+    reporter, owned = as_progress(progress, total=n_particles_hint(chunks), desc="mapping")
+    # A reporter made here is closed here (its last line only when the map is done).
+    with reporter if owned else contextlib.nullcontext(), Gridder(**options) as gridder:
+        for chunk in iter_chunks(chunks):
+            gridder.add_chunk(chunk)
+            reporter.update(len(chunk[0]))
         # The slabs now belong to the result, which close() leaves alone.
         return gridder.result()
 
@@ -731,9 +725,10 @@ def map_chunks(
         As for :func:`mapper.grid`; ``method`` one of :attr:`Gridder.METHODS`.
     manager : ooc.MemoryManager, optional
         Memory manager (budget and swap); the process default when omitted.
-    progress : bool, optional
-        Show a progress bar; by default when the input has >= 16 chunks or an
-        unknown length (and stderr is a terminal).
+    progress : bool or ooc.progress.Progress, optional
+        Report particles done, rate and time left (a bar on a terminal, a line every
+        15 s otherwise: :class:`ooc.progress.Progress`); quiet by default. A
+        ``Progress`` given is counted on and left open.
     **gridder_options
         ``levels``, ``tolerance`` (as for :func:`mapper.grid`), ``slab_rows``,
         ``pass_bytes``, ``bucket_block``: see :class:`Gridder`.

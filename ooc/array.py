@@ -43,6 +43,9 @@ class _SourceOrigin(Origin):
         """Read the block's rows from the source into ``out``."""
         start, stop = key
         src = self.source
+        if hasattr(src, "read_into"):
+            src.read_into(start, stop, out)  # file sources: straight into our buffer
+            return out
         if hasattr(src, "read_direct") and np.dtype(src.dtype) == dtype:
             src.read_direct(out, np.s_[start:stop])  # h5py: straight into our buffer
             return out

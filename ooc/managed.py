@@ -203,6 +203,30 @@ class MemoryManager:
         """
         return self._shares.acquire(name, fraction)
 
+    def submit_io(self, job: Callable[[], None]) -> None:
+        """Run ``job`` on the manager's I/O threads (reads ahead of :func:`ooc.scan.scan`).
+
+        Parameters
+        ----------
+        job : callable
+            Called with no arguments in an I/O thread; it must catch its own errors.
+        """
+        self._io.submit(job)
+
+    def count_source_read(self, nbytes: int, reads: int = 1) -> None:
+        """Count bytes read from sources outside blocks (``source_bytes_read`` in stats).
+
+        Parameters
+        ----------
+        nbytes : int
+            Bytes read.
+        reads : int
+            Reads they took (``source_reads``).
+        """
+        with self._lock:
+            self._c.source_reads += int(reads)
+            self._c.source_bytes_read += int(nbytes)
+
     def stats(self) -> dict[str, Any]:
         """Counters of this manager.
 

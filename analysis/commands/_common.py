@@ -67,6 +67,21 @@ def add_memory_option(parser: argparse.ArgumentParser) -> None:
     )
 
 
+def add_progress_option(parser: argparse.ArgumentParser) -> None:
+    """Add ``--no-progress`` to a sub-command whose work can take long.
+
+    Parameters
+    ----------
+    parser : argparse.ArgumentParser
+        The sub-command's parser.
+    """
+    parser.add_argument(
+        "--no-progress", action="store_true",
+        help="no progress report on stderr (by default a bar on a terminal, else a line "
+        "with particles done, rate and ETA every $SPHOOC_PROGRESS_INTERVAL s, default 15)",
+    )
+
+
 def check_memory_limit(value: str, option: str = "--memory-limit") -> int:
     """The budget given on the command line in bytes; an empty or zero one is refused.
 

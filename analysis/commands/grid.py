@@ -6,6 +6,7 @@ import argparse
 
 from sphooc.analysis.commands._common import (
     add_memory_option,
+    add_progress_option,
     add_snapshot_options,
     check_out_option,
     load_snapshot,
@@ -43,6 +44,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     add_snapshot_options(parser)
     add_memory_option(parser)
     add_dask_options(parser)
+    add_progress_option(parser)
     parser.set_defaults(func=run)
 
 
@@ -70,7 +72,8 @@ def run(args: argparse.Namespace) -> int:
     with dask_client(args) as client:
         result = grid(species, args.field, resolution=args.resolution, box=box,
                       method=args.method, kernel=args.kernel, client=client,
-                      levels=args.levels, tolerance=args.tolerance)
+                      levels=args.levels, tolerance=args.tolerance,
+                      progress=not args.no_progress)
     write_map(result, out)
     if result.field == "Density" and result.mass_error == result.mass_error:
         print(f"mass on the grid vs particles in the box: {result.mass_error:+.3e} relative")

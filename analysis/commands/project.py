@@ -9,6 +9,7 @@ import numpy as np
 
 from sphooc.analysis.commands._common import (
     add_memory_option,
+    add_progress_option,
     add_snapshot_options,
     check_out_option,
     load_snapshot,
@@ -71,6 +72,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     add_snapshot_options(parser)
     add_memory_option(parser)
     add_dask_options(parser)
+    add_progress_option(parser)
     parser.set_defaults(func=run)
 
 
@@ -107,7 +109,7 @@ def run(args: argparse.Namespace) -> int:
                          resolution=args.resolution, box=box, method=args.method,
                          kernel=args.kernel, rotation=rotation, center=center,
                          los=args.los, up=args.up, client=client, levels=args.levels,
-                         tolerance=args.tolerance)
+                         tolerance=args.tolerance, progress=not args.no_progress)
     write_map(result, out, **figure)
     if result.field == "Density":
         print(f"mass on the map vs particles in the box: {result.mass_error:+.3e} relative")

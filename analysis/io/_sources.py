@@ -9,6 +9,7 @@ re-opens its file on demand.
 
 from __future__ import annotations
 
+import os
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
@@ -55,6 +56,21 @@ class RowSource:
     def _read(self, start: int, stop: int) -> np.ndarray:
         raise NotImplementedError
 
+    def read_into(self, start: int, stop: int, out: np.ndarray) -> None:
+        """Fill ``out`` (C-contiguous, shape ``(stop - start, ...)``, native dtype) with
+        rows ``[start, stop)``; file sources read straight into it, without a copy."""
+        self._check_out(start, stop, out)
+        out[...] = self._read(start, stop)
+
+    def _check_out(self, start: int, stop: int, out: np.ndarray) -> None:
+        if not 0 <= start <= stop <= self.shape[0]:
+            raise InputError(f"{self.description}: rows {start}:{stop} out of range "
+                             f"for {self.shape[0]} rows")
+        want = (stop - start, *self.shape[1:])
+        if out.shape != want or out.dtype != self.dtype or not out.flags.c_contiguous:
+            raise InputError(f"{self.description}: read_into needs a C-contiguous {want} "
+                             f"{self.dtype} buffer, got {out.shape} {out.dtype}")
+
     def __repr__(self) -> str:
         return f"<{type(self).__name__} {self.description} shape={self.shape} dtype={self.dtype}>"
 
@@ -73,6 +89,36 @@ def _open_hdf5(path: str) -> h5py.File:
 #: the least recently read closed first, none closed while a read uses it, and reopened
 #: when the file on disk changed. Sources keep only paths, so they pickle without them.
 HDF5_FILES = FileCache(_open_hdf5)
+
+
+def _file_stamp(path: str) -> tuple[int, int, int, int]:
+    """What changes when a file is replaced or rewritten: device, inode, size, mtime."""
+    st = os.stat(path)
+    return st.st_dev, st.st_ino, st.st_size, st.st_mtime_ns
+
+
+def pread_into(path: str, offset: int, out: np.ndarray, description: str) -> None:
+    """Read ``out.nbytes`` bytes of ``path`` from ``offset`` straight into ``out``.
+
+    ``os.preadv`` releases the GIL, so reads on I/O threads overlap computation.
+
+    Raises
+    ------
+    OSError
+        When the file ends before the buffer is full (naming ``description``).
+    """
+    view = memoryview(out).cast("B")
+    fd = os.open(path, os.O_RDONLY)
+    try:
+        done = 0
+        while done < view.nbytes:
+            got = os.preadv(fd, [view[done:]], offset + done)
+            if got <= 0:
+                raise OSError(f"{description}: file ends after {done} of {view.nbytes} "
+                              f"bytes from offset {offset} (truncated file?)")
+            done += got
+    finally:
+        os.close(fd)
 
 
 def close_hdf5(path: str | Path) -> None:
@@ -107,18 +153,51 @@ class HDF5DatasetSource(RowSource):
         self.shape = tuple(int(n) for n in shape)
         self.dtype = np.dtype(dtype).newbyteorder("=")
         self.description = f"file {self.path}, field {dataset}"
+        # (file stamp, byte offset of row 0 or None), found on the first read.
+        self._layout: tuple[Any, int | None] | None = None
 
     def _read(self, start: int, stop: int) -> np.ndarray:
         out = np.empty((stop - start, *self.shape[1:]), dtype=self.dtype)
-        if stop > start:
-            try:
-                with HDF5_FILES.acquire(self.path) as handle:
-                    handle[self.dataset].read_direct(out, np.s_[start:stop])
-            except (OSError, KeyError) as error:
-                raise OSError(
-                    f"{self.description}: read of rows {start}:{stop} failed: {error}"
-                ) from error
+        self.read_into(start, stop, out)
         return out
+
+    def _contiguous_offset(self) -> int | None:
+        """Byte offset in the file of row 0 when the dataset is stored as plain,
+        contiguous, native-order rows (then rows are read with ``os.preadv``), else None.
+        """
+        stamp = _file_stamp(self.path)
+        layout = getattr(self, "_layout", None)
+        if layout is None or layout[0] != stamp:
+            offset = None
+            with HDF5_FILES.acquire(self.path) as handle:
+                dataset = handle[self.dataset]
+                plain = (dataset.chunks is None and dataset.compression is None
+                         and not dataset.external and dataset.dtype == self.dtype
+                         and dataset.dtype.isnative)
+                address = dataset.id.get_offset() if plain else None
+                if address is not None:
+                    offset = int(address) + int(handle.userblock_size)
+            layout = self._layout = (stamp, offset)
+        return layout[1]
+
+    def read_into(self, start: int, stop: int, out: np.ndarray) -> None:
+        """Fill ``out`` with rows ``[start, stop)``: ``os.preadv`` for contiguous
+        datasets (no HDF5 call, the GIL released), ``read_direct`` otherwise."""
+        self._check_out(start, stop, out)
+        if stop == start:
+            return
+        try:
+            offset = self._contiguous_offset()
+            if offset is not None:
+                row_bytes = out.nbytes // (stop - start)
+                pread_into(self.path, offset + start * row_bytes, out, self.description)
+                return
+            with HDF5_FILES.acquire(self.path) as handle:
+                handle[self.dataset].read_direct(out, np.s_[start:stop])
+        except (OSError, KeyError) as error:
+            raise OSError(
+                f"{self.description}: read of rows {start}:{stop} failed: {error}"
+            ) from error
 
 
 class BinarySource(RowSource):
@@ -154,6 +233,14 @@ class BinarySource(RowSource):
         self.row_items = int(np.prod(self.shape[1:], dtype=np.int64))
         self.row_bytes = self.row_items * self.stored_dtype.itemsize
         self.description = description or f"file {self.path}, bytes from {self.offset}"
+
+    def read_into(self, start: int, stop: int, out: np.ndarray) -> None:
+        """Fill ``out`` with rows ``[start, stop)`` read straight from the file."""
+        self._check_out(start, stop, out)
+        if stop > start:
+            pread_into(self.path, self.offset + start * self.row_bytes, out, self.description)
+            if not self.stored_dtype.isnative and self.stored_dtype.byteorder not in ("=", "|"):
+                out.byteswap(inplace=True)
 
     def _read(self, start: int, stop: int) -> np.ndarray:
         count = (stop - start) * self.row_items
@@ -215,6 +302,20 @@ class ConcatSource(RowSource):
             return np.empty((0, *self.shape[1:]), dtype=self.dtype)
         return pieces[0] if len(pieces) == 1 else np.concatenate(pieces)
 
+    def read_into(self, start: int, stop: int, out: np.ndarray) -> None:
+        """Fill ``out`` with rows ``[start, stop)``, each part reading into its rows."""
+        from sphooc.ooc.scan import read_rows_into
+
+        self._check_out(start, stop, out)
+        first = int(np.searchsorted(self.bounds, start, side="right")) - 1
+        for i in range(max(first, 0), len(self.parts)):
+            lo, hi = int(self.bounds[i]), int(self.bounds[i + 1])
+            if lo >= stop:
+                break
+            a, b = max(start, lo), min(stop, hi)
+            if b > a:
+                read_rows_into(self.parts[i], a - lo, b - lo, out[a - start:b - start])
+
 
 class ConstantSource(RowSource):
     """Rows that all hold one value (particle masses from the header's MassTable).
@@ -239,6 +340,11 @@ class ConstantSource(RowSource):
 
     def _read(self, start: int, stop: int) -> np.ndarray:
         return np.full(stop - start, self.value, dtype=self.dtype)
+
+    def read_into(self, start: int, stop: int, out: np.ndarray) -> None:
+        """Fill ``out`` with the value."""
+        self._check_out(start, stop, out)
+        out.fill(self.value)
 
 
 class DerivedSource(RowSource):
