@@ -97,6 +97,26 @@ def _file_stamp(path: str) -> tuple[int, int, int, int]:
     return st.st_dev, st.st_ino, st.st_size, st.st_mtime_ns
 
 
+class _RawFile:
+    """An open read-only file descriptor (the handle :data:`RAW_FILES` keeps)."""
+
+    __slots__ = ("fd",)
+
+    def __init__(self, path: str) -> None:
+        self.fd = os.open(path, os.O_RDONLY)
+        if hasattr(os, "posix_fadvise"):
+            os.posix_fadvise(self.fd, 0, 0, os.POSIX_FADV_SEQUENTIAL)
+
+    def close(self) -> None:
+        os.close(self.fd)
+
+
+#: Descriptors of the files that rows are read from with ``os.preadv``, one per file and
+#: process: kept open between reads so that the kernel sees one sequential stream and
+#: reads ahead of it (a descriptor opened per read starts cold every time).
+RAW_FILES = FileCache(_RawFile)
+
+
 def pread_into(path: str, offset: int, out: np.ndarray, description: str) -> None:
     """Read ``out.nbytes`` bytes of ``path`` from ``offset`` straight into ``out``.
 
@@ -108,17 +128,14 @@ def pread_into(path: str, offset: int, out: np.ndarray, description: str) -> Non
         When the file ends before the buffer is full (naming ``description``).
     """
     view = memoryview(out).cast("B")
-    fd = os.open(path, os.O_RDONLY)
-    try:
+    with RAW_FILES.acquire(path) as handle:
         done = 0
         while done < view.nbytes:
-            got = os.preadv(fd, [view[done:]], offset + done)
+            got = os.preadv(handle.fd, [view[done:]], offset + done)
             if got <= 0:
                 raise OSError(f"{description}: file ends after {done} of {view.nbytes} "
                               f"bytes from offset {offset} (truncated file?)")
             done += got
-    finally:
-        os.close(fd)
 
 
 def close_hdf5(path: str | Path) -> None:
@@ -130,6 +147,7 @@ def close_hdf5(path: str | Path) -> None:
         The HDF5 file; nothing happens when no handle of it is open.
     """
     HDF5_FILES.close(path)
+    RAW_FILES.close(path)
 
 
 class HDF5DatasetSource(RowSource):
@@ -153,32 +171,35 @@ class HDF5DatasetSource(RowSource):
         self.shape = tuple(int(n) for n in shape)
         self.dtype = np.dtype(dtype).newbyteorder("=")
         self.description = f"file {self.path}, field {dataset}"
-        # (file stamp, byte offset of row 0 or None), found on the first read.
-        self._layout: tuple[Any, int | None] | None = None
+        # (file stamp, byte offset of row 0 or None, byte-swapped), found on first read.
+        self._layout: tuple[Any, int | None, bool] | None = None
 
     def _read(self, start: int, stop: int) -> np.ndarray:
         out = np.empty((stop - start, *self.shape[1:]), dtype=self.dtype)
         self.read_into(start, stop, out)
         return out
 
-    def _contiguous_offset(self) -> int | None:
+    def _contiguous_offset(self) -> tuple[int | None, bool]:
         """Byte offset in the file of row 0 when the dataset is stored as plain,
-        contiguous, native-order rows (then rows are read with ``os.preadv``), else None.
+        contiguous rows (then rows are read with ``os.preadv``), else None; and whether
+        the stored bytes are in the other byte order.
         """
         stamp = _file_stamp(self.path)
         layout = getattr(self, "_layout", None)
         if layout is None or layout[0] != stamp:
-            offset = None
+            offset, swapped = None, False
             with HDF5_FILES.acquire(self.path) as handle:
                 dataset = handle[self.dataset]
+                stored = dataset.dtype
                 plain = (dataset.chunks is None and dataset.compression is None
-                         and not dataset.external and dataset.dtype == self.dtype
-                         and dataset.dtype.isnative)
+                         and not dataset.external and stored.kind in "fiu"
+                         and stored.newbyteorder("=") == self.dtype)
                 address = dataset.id.get_offset() if plain else None
                 if address is not None:
                     offset = int(address) + int(handle.userblock_size)
-            layout = self._layout = (stamp, offset)
-        return layout[1]
+                    swapped = not stored.isnative
+            layout = self._layout = (stamp, offset, swapped)
+        return layout[1], layout[2]
 
     def read_into(self, start: int, stop: int, out: np.ndarray) -> None:
         """Fill ``out`` with rows ``[start, stop)``: ``os.preadv`` for contiguous
@@ -187,10 +208,12 @@ class HDF5DatasetSource(RowSource):
         if stop == start:
             return
         try:
-            offset = self._contiguous_offset()
+            offset, swapped = self._contiguous_offset()
             if offset is not None:
                 row_bytes = out.nbytes // (stop - start)
                 pread_into(self.path, offset + start * row_bytes, out, self.description)
+                if swapped:
+                    out.byteswap(inplace=True)
                 return
             with HDF5_FILES.acquire(self.path) as handle:
                 handle[self.dataset].read_direct(out, np.s_[start:stop])

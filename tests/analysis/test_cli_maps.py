@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -153,3 +154,36 @@ def test_demo_console_script_writes_what_it_promises(tmp_path: Path) -> None:
         assert (out / name).exists(), name
     # The demo's manager removes its swap files.
     assert not [p for p in out.rglob("*") if "swap" in p.name]
+
+
+def test_project_reports_progress_off_a_terminal(snapshot_file: Path, tmp_path: Path,
+                                                 capsys, monkeypatch) -> None:
+    monkeypatch.setenv("SPHOOC_PROGRESS_INTERVAL", "0")  # a line at every chunk
+    out = tmp_path / "map.npy"
+    assert main(["project", str(snapshot_file), "--resolution", "32", "--out", str(out)]) == 0
+    lines = capsys.readouterr().err.splitlines()
+    progress = [line for line in lines if line.startswith("project: ") and "ETA" in line]
+    assert progress, lines
+    assert re.fullmatch(r"project: 4,000 / 4,000 particles \(100 %\), \S+ particles/s, "
+                        r"ETA \d+ s", progress[-1])
+    assert re.fullmatch(r"project: done, 4,000 particles in \d+ s \(\S+ particles/s\)",
+                        lines[-1])
+    # Two passes (mass, then mass times the field) for a mass-weighted mean.
+    assert main(["grid", str(snapshot_file), "--field", "InternalEnergy", "--resolution", "8",
+                 "--out", str(tmp_path / "grid.npy")]) == 0
+    assert "grid: done, 8,000 particles in" in capsys.readouterr().err
+
+
+def test_no_progress_and_library_calls_are_quiet(snapshot_file: Path, tmp_path: Path,
+                                                 capsys, monkeypatch) -> None:
+    monkeypatch.setenv("SPHOOC_PROGRESS_INTERVAL", "0")
+    out = tmp_path / "map.npy"
+    assert main(["project", str(snapshot_file), "--resolution", "32", "--out", str(out),
+                 "--no-progress"]) == 0
+    assert "particles" not in capsys.readouterr().err
+    snap = analysis.load(snapshot_file)
+    project(snap.gas, resolution=16)
+    grid(snap.gas, resolution=8)
+    assert capsys.readouterr().err == ""
+    project(snap.gas, resolution=16, progress=True)
+    assert "project: done, 4,000 particles" in capsys.readouterr().err
