@@ -19,9 +19,12 @@ of ``s`` on each polynomial piece of the kernel, so the quadrature converges to 
 
 from __future__ import annotations
 
+import hashlib
 import itertools
 import math
+import os
 from functools import cache
+from pathlib import Path
 
 import numpy as np
 from scipy.special import roots_legendre
@@ -92,6 +95,55 @@ def _projected_at_zero(name: str) -> float:
     return 2.0 * total
 
 
+def _table_cache_file(name: str) -> Path | None:
+    """Where the table of ``name`` is kept between processes (beside numba's cache).
+
+    The name carries a hash of the code that computes it (this module and the SPH
+    kernels), so that a changed kernel or quadrature never reads an old table.
+    """
+    from sphooc.sph import kernels as sph_kernels
+
+    digest = hashlib.sha256()
+    for module in (__file__, sph_kernels.__file__):
+        digest.update(Path(module).read_bytes())
+    stem = f"w2d-{name}-{TABLE_SIZE}-{digest.hexdigest()[:16]}.npy"
+    configured = os.environ.get("NUMBA_CACHE_DIR")
+    places = [Path(configured)] if configured else []
+    places += [Path(__file__).parent / "__pycache__",
+               Path.home() / ".cache" / "sphooc"]
+    for place in places:
+        try:
+            place.mkdir(parents=True, exist_ok=True)
+        except OSError:
+            continue
+        if os.access(place, os.W_OK):
+            return place / stem
+    return None
+
+
+def _load_table(path: Path | None) -> np.ndarray | None:
+    if path is None or not path.exists():
+        return None
+    try:
+        values = np.load(path, allow_pickle=False)
+    except (OSError, ValueError):
+        return None
+    ok = values.shape == (TABLE_SIZE + 2,) and values.dtype == np.float64
+    return values if ok and np.all(np.isfinite(values)) else None
+
+
+def _save_table(path: Path | None, values: np.ndarray) -> None:
+    if path is None:
+        return
+    partial = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    try:
+        with open(partial, "wb") as handle:
+            np.save(handle, values, allow_pickle=False)
+        os.replace(partial, path)  # whole or absent, also with other processes at it
+    except OSError:
+        partial.unlink(missing_ok=True)
+
+
 @cache
 def projected_kernel_table(name: str) -> np.ndarray:
     """Tabulated projected kernel of ``name`` on nodes ``u_i = i / TABLE_SIZE``.
@@ -110,6 +162,18 @@ def projected_kernel_table(name: str) -> np.ndarray:
         ``W2D(b, H) = table(b^2 / H^2) / H^2`` integrates to one over the plane.
     """
     get_kernel(name)  # validates the name
+    # Computing the table takes seconds; a later process loads it from disk instead.
+    where = _table_cache_file(name)
+    values = _load_table(where)
+    if values is None:
+        values = _compute_table(name)
+        _save_table(where, values)
+    values.setflags(write=False)
+    return values
+
+
+def _compute_table(name: str) -> np.ndarray:
+    """The table of :func:`projected_kernel_table`, computed by quadrature."""
     u = np.arange(TABLE_SIZE + 1, dtype=np.float64) / TABLE_SIZE
     values = np.zeros(TABLE_SIZE + 2)
     values[0] = _projected_at_zero(name)
@@ -117,7 +181,6 @@ def projected_kernel_table(name: str) -> np.ndarray:
     # The 2D integral of the linear interpolant in u: 2 pi b db = pi du.
     integral = math.pi * (values[:TABLE_SIZE + 1].sum() - 0.5 * values[0]) / TABLE_SIZE
     values /= integral
-    values.setflags(write=False)
     return values
 
 

@@ -106,7 +106,8 @@ def test_grid_out_of_core_equals_in_core(snapshot_file: Path, tmp_path: Path) ->
         result = grid(analysis.load(snapshot_file, manager=manager).gas, resolution=32)
         assert not result.in_core and isinstance(result.values, ooc.ManagedArray)
         assert manager.stats()["blocks"] > 1  # the grid's slabs live in this manager
-        assert "analysis.field_block" in manager.stats()["shares"]
+        # The particles were read under it too (a one-pass scan, nothing kept).
+        assert manager.stats()["source_bytes_read"] >= 3 * 4 * len(snap.gas)
         # One protocol in core and out of core; the mass check is made out of core too.
         np.testing.assert_allclose(result.to_numpy(), code * scale, rtol=1e-12)
         np.testing.assert_allclose(result.sum().value, in_core.sum().value, rtol=1e-12)

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from sphooc.analysis.io._file_cache import FileCache
-from sphooc.analysis.io._sources import HDF5_FILES, HDF5DatasetSource
+from sphooc.analysis.io._sources import HDF5_FILES, RAW_FILES, HDF5DatasetSource
 from sphooc.errors import InputError
 
 
@@ -145,8 +145,12 @@ def test_hdf5_sources_read_through_a_cache_of_one_handle(tmp_path, monkeypatch) 
             f["x"] = np.arange(10.0) + 100 * i
         paths.append(path)
     monkeypatch.setattr(HDF5_FILES, "maxsize", 1)
+    monkeypatch.setattr(RAW_FILES, "maxsize", 1)
     sources = [HDF5DatasetSource(p, "x", (10,), np.float64) for p in paths]
     for _ in range(2):
         for i, source in enumerate(sources):
             np.testing.assert_array_equal(source[2:5], np.arange(2.0, 5.0) + 100 * i)
-            assert len(HDF5_FILES) == 1 and str(paths[i]) in HDF5_FILES
+            # Contiguous rows are read with preadv through a descriptor of the file;
+            # HDF5 is opened (once a file) to find where they lie.
+            assert len(RAW_FILES) == 1 and str(paths[i]) in RAW_FILES
+            assert len(HDF5_FILES) == 1
