@@ -14,6 +14,7 @@ aliased form ``(V / N) * C(k)`` (Jing 2005) before the deconvolution.
 
 from __future__ import annotations
 
+import contextlib
 from collections.abc import Iterator
 from dataclasses import dataclass
 from typing import Any
@@ -316,6 +317,7 @@ def kinetic_power_spectrum(
     bins: int | np.ndarray | None = None,
     log_bins: bool = False,
     comoving: bool = False,
+    progress: Any = None,
 ) -> PowerSpectrum:
     """Kinetic power spectrum of a snapshot's velocities gridded with a mapper method.
 
@@ -346,6 +348,9 @@ def kinetic_power_spectrum(
     comoving : bool
         Comoving wavenumbers and volumes (1/kpc and kpc^3 comoving) instead of physical
         ones; velocities stay physical peculiar velocities.
+    progress : bool or ooc.progress.Progress, optional
+        Report particles gridded, rate and time left on stderr (see
+        :class:`ooc.progress.Progress`); quiet by default.
 
     Returns
     -------
@@ -368,20 +373,27 @@ def kinetic_power_spectrum(
     kernel = kernel or getattr(snapshot, "kernel", None) or "cubic_spline"
     box = ((0.0, box_side),) * 3
     window = method if method in WINDOW_FOURIER_ORDERS else None
-    if _fits_in_memory(manager, len(view), resolution):
-        components = _components_in_memory(snapshot, view, species, box, resolution, method,
-                                           kernel, unity)
-    else:
-        components = _components_out_of_core(snapshot, view, species, box, resolution, method,
-                                             kernel, unity, manager)
-    total = None
-    spectrum = None
-    for component in components:
-        spectrum = power_spectrum(component, box_side, bins=bins, log_bins=log_bins,
-                                  window=window)
-        if isinstance(component, ooc.ManagedArray):
-            component.free()
-        total = spectrum.power if total is None else total + spectrum.power
+    from sphooc.ooc.progress import as_progress
+
+    # Particles gridded, over the three components (and the unity field out of core).
+    in_memory = _fits_in_memory(manager, len(view), resolution)
+    passes = 3 + (1 if unity and not in_memory else 0)
+    reporter, owned = as_progress(progress, total=passes * len(view), desc="power")
+    with reporter if owned else contextlib.nullcontext():
+        if in_memory:
+            components = _components_in_memory(snapshot, view, species, box, resolution,
+                                               method, kernel, unity, reporter)
+        else:
+            components = _components_out_of_core(snapshot, view, species, box, resolution,
+                                                 method, kernel, unity, manager, reporter)
+        total = None
+        spectrum = None
+        for component in components:
+            spectrum = power_spectrum(component, box_side, bins=bins, log_bins=log_bins,
+                                      window=window)
+            if isinstance(component, ooc.ManagedArray):
+                component.free()
+            total = spectrum.power if total is None else total + spectrum.power
     # Physical length per comoving code length, for k and P(k).
     side = view["Coordinates"].quantity_of(np.array([box_side]), comoving=comoving)[0]
     scale = float((side / box_side).to_value(u.kpc))
@@ -399,7 +411,8 @@ def _check_finite(snapshot: Any, species: str, name: str, values: np.ndarray) ->
 
 
 def _components_in_memory(snapshot: Any, view: Any, species: str, box: tuple, resolution: int,
-                          method: str, kernel: str, unity: bool) -> Iterator[np.ndarray]:
+                          method: str, kernel: str, unity: bool,
+                          reporter: Any) -> Iterator[np.ndarray]:
     """The three gridded velocity components, with every particle read at once."""
     from sphooc import mapper
 
@@ -413,16 +426,18 @@ def _components_in_memory(snapshot: Any, view: Any, species: str, box: tuple, re
                          ("Masses / Density", volume), ("Velocities", velocities)):
         _check_finite(snapshot, species, name, values)
     for axis in range(3):
-        yield mapper.grid(
+        component = mapper.grid(
             positions, hsml, volume * velocities[:, axis], box=box, shape=resolution,
             method=method, kernel=kernel, periodic=True, normalise=unity,
             volumes=volume if unity else None,
         )
+        reporter.update(len(positions))
+        yield component
 
 
 def _components_out_of_core(snapshot: Any, view: Any, species: str, box: tuple,
                             resolution: int, method: str, kernel: str, unity: bool,
-                            manager: Any) -> Iterator[Any]:
+                            manager: Any, reporter: Any) -> Iterator[Any]:
     """The three gridded velocity components as managed grids, streaming the particles
     (one pass per component, and one for the unity field)."""
     from sphooc.mapper.gridder import map_chunks
@@ -452,7 +467,8 @@ def _components_out_of_core(snapshot: Any, view: Any, species: str, box: tuple,
             yield positions, hsml, volume * v
 
     def run(axis: int | None) -> Any:
-        return map_chunks(chunks(axis), target, method=method, kernel=kernel, manager=manager)
+        return map_chunks(chunks(axis), target, method=method, kernel=kernel, manager=manager,
+                          progress=reporter)
 
     weights = run(None) if unity else None
     try:

@@ -19,7 +19,8 @@ the ratios compare like with like on a noisy machine:
   X.npy`` inside ``../shared/tools/memcap CGROUP``, timed from the start of the process
   (imports, kernel loading and the figure-free output included).
 
-Every child reports its wall time, ``VmHWM``, ``RssAnon`` and the bytes it read from
+Every child reports its wall time, its CPU time (all threads: on a shared machine the
+figure least bent by other load), ``VmHWM``, ``RssAnon`` and the bytes it read from
 the disk (``read_bytes`` of ``/proc/self/io``); memcap adds the cgroup's peak charge.
 ``--code DIR`` runs ``project`` from another checkout (the code before a change).
 Extra CLI options go in ``--options '--levels 1'``. Figures go to
@@ -102,13 +103,15 @@ def child_in_memory(args: argparse.Namespace) -> dict:
                "method": "snsb", "kernel": "cubic_spline", **_levels(args.extra)}
     # Warm the JIT with the same dtypes on a contiguous slice (not timed).
     mapper.project(pos[:1000].copy(), hsml[:1000].copy(), masses[:1000].copy(), **options)
-    t1 = time.perf_counter()
+    t1, c1 = time.perf_counter(), time.process_time()
     image = mapper.project(pos, hsml, masses, **options)
     seconds = time.perf_counter() - t1
+    cpu = time.process_time() - c1
     area = (box / args.resolution) ** 2
     error = float(image.sum() * area / masses.sum() - 1.0)
     return {"seconds": seconds, "read_seconds": read_seconds, "particles": len(pos),
-            "scaled_seconds": seconds * total / len(pos), "mass_error": error}
+            "scaled_seconds": seconds * total / len(pos), "cpu_seconds": cpu,
+            "scaled_cpu_seconds": cpu * total / len(pos), "mass_error": error}
 
 
 def _levels(extra: list[str]) -> dict:
@@ -181,8 +184,10 @@ def main() -> None:
         cold = drop_caches()
         figures = {"h5py": child_h5py, "in_memory": child_in_memory,
                    "project": child_project}[args.child](args)
+        # CPU of the whole process (every thread), the figure least bent by other load.
         print(json.dumps({"mode": args.child, "cold": cold, "read_bytes": _io_read_bytes(),
-                          **figures, **status()}))
+                          "process_cpu_seconds": time.process_time(), **figures,
+                          **status()}))
         return
     args.out_dir.mkdir(parents=True, exist_ok=True)
     results = {"h5py": run_child("h5py", args, None, ROOT)}
@@ -205,11 +210,15 @@ def main() -> None:
         "project_memcap": results["project"]["memcap"],
         "results": results,
     }
+    summary["project_cpu_s"] = round(results["project"]["process_cpu_seconds"], 2)
     if "in_memory" in results:
         mem = results["in_memory"]
         summary["in_memory_s"] = round(mem["scaled_seconds"], 2)
+        summary["in_memory_cpu_s"] = round(mem["scaled_cpu_seconds"], 2)
         summary["project_over_in_memory"] = round(results["project"]["seconds"]
                                                   / mem["scaled_seconds"], 3)
+        summary["project_over_in_memory_cpu"] = round(
+            results["project"]["process_cpu_seconds"] / mem["scaled_cpu_seconds"], 3)
     name = args.name or f"{Path(args.snapshot).stem}_{args.resolution}"
     OUT.mkdir(parents=True, exist_ok=True)
     (OUT / f"project_end_to_end_{name}.json").write_text(json.dumps(summary, indent=1))

@@ -6,6 +6,7 @@ import argparse
 
 from sphooc.analysis.commands._common import (
     add_memory_option,
+    add_progress_option,
     add_snapshot_options,
     apply_memory_option,
     load_snapshot,
@@ -47,6 +48,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
                         help="number of k bins (default: one per fundamental mode)")
     add_snapshot_options(parser, temperature=False)
     add_memory_option(parser)
+    add_progress_option(parser)
     parser.set_defaults(func=run)
 
 
@@ -72,7 +74,8 @@ def run(args: argparse.Namespace) -> int:
     snapshot = load_snapshot(args)
     spectrum = kinetic_power_spectrum(snapshot, args.resolution, method=args.method,
                                       unity=args.unity, species=args.species, bins=args.bins,
-                                      comoving=args.comoving)
+                                      comoving=args.comoving,
+                                      progress=not args.no_progress)
     if out.suffix == ".csv":
         spectrum.write_csv(out)
     else:

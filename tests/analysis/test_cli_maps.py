@@ -188,3 +188,16 @@ def test_no_progress_and_library_calls_are_quiet(snapshot_file: Path, tmp_path: 
     assert capsys.readouterr().err == ""
     project(snap.gas, resolution=16, progress=True)
     assert "project: done, 4,000 particles" in capsys.readouterr().err
+
+
+def test_power_reports_progress_unless_told_not_to(snapshot_file: Path, tmp_path: Path,
+                                                   capsys, monkeypatch) -> None:
+    monkeypatch.setenv("SPHOOC_PROGRESS_INTERVAL", "0")
+    out = tmp_path / "power.csv"
+    assert main(["power", str(snapshot_file), "--resolution", "16", "--out", str(out)]) == 0
+    err = capsys.readouterr().err
+    assert re.search(r"power: [\d,]+ / 12,000 particles \(\d+ %\), \S+ particles/s, ETA", err)
+    assert "power: done, 12,000 particles in" in err  # three velocity components
+    assert main(["power", str(snapshot_file), "--resolution", "16", "--out", str(out),
+                 "--no-progress"]) == 0
+    assert "particles" not in capsys.readouterr().err
