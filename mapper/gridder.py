@@ -331,8 +331,13 @@ class Gridder:
         self._counters["n_touching"] += n
         if n == 0:
             return
+        # The whole grid in one block: the deposit finds each particle's S in the same
+        # pass as its weights (as mapper.project does in core). S values are computed
+        # apart, in a pass of their own, only where a particle's deposit is split
+        # (slabs, row parts) or they are kept.
+        fused = self.layout.n_slabs == 1 and self.whole and not self._keep_s
         s_values = None
-        if self.method == "snsb":
+        if self.method == "snsb" and not fused:
             s_values = snsb.s_values_checked(pos, hsml, self.target, self.kernel)
             s_zero = (s_values < snsb.S_MIN) & centred
             self._counters["amount_s_zero"] += float(amount[s_zero].sum())
@@ -597,9 +602,11 @@ class Gridder:
             gridder; positions outside a non-periodic grid count to the nearest row, so
             the values of a partition of the rows sum to the stream's total),
             ``amount_s_zero`` (of those, the amount of SNSB particles with S < 1e-4, put
-            in their nearest cell), ``passes``, ``slab_pins``, ``bucketed_particles``
-            (particle-slab memberships), ``peak_bucket_bytes``, ``rows`` (the held
-            rows ``[start, stop)``), ``n_slabs``, ``slab_rows`` and ``in_core``.
+            in their nearest cell; counted where S values are computed in a pass of
+            their own: out of core, for row parts and with ``keep_s_values``),
+            ``passes``, ``slab_pins``, ``bucketed_particles`` (particle-slab
+            memberships), ``peak_bucket_bytes``, ``rows`` (the held rows ``[start,
+            stop)``), ``n_slabs``, ``slab_rows`` and ``in_core``.
         """
         return {
             **self._counters,
