@@ -13,7 +13,8 @@ child process inside a memory cgroup of budget + 128 MiB
 * ``sphooc``: ``analysis.load(path, manager=MemoryManager(budget))`` and
   ``snap.dm["Coordinates"].iter_blocks()``, summed.
 
-Both sums must agree. It prints throughput (field bytes / wall time), the ratio
+Both sums must agree (to 1e-12: the readers add blocks of different sizes). It prints
+throughput (field bytes / wall time), the ratio
 sphooc / h5py, each child's ``RssAnon`` and ``VmHWM`` and memcap's peak charged memory,
 and deletes the file at the end unless ``--keep``. Figures go to
 ``bench/out/analysis_read_<size>_cap<limit>.json``.
@@ -160,7 +161,8 @@ def main() -> None:
     for line in results:
         by_mode.setdefault(line["mode"], []).append(line)
     sums = {line["sum"] for line in results}
-    if len(sums) != 1:
+    # The readers add up blocks of different sizes: equal to rounding, not bit for bit.
+    if max(sums) - min(sums) > 1e-12 * max(abs(s) for s in sums):
         raise SystemExit(f"readers disagree: sums {sums}")
     best = {mode: max(lines, key=lambda x: x["GBps"]) for mode, lines in by_mode.items()}
     ratio = best["sphooc"]["GBps"] / best["h5py"]["GBps"]

@@ -52,6 +52,8 @@ def _run(tmp_path, when, signame, *argv, console=False):
     env = {**os.environ, "TMPDIR": str(system_tmp)}
     if console:
         env["SPHOOC_TEST_CONSOLE"] = "1"
+    if argv and argv[0] in ("project", "grid"):
+        argv = (*argv, "--no-progress")  # stderr holds the stop message alone
     done = subprocess.run([sys.executable, "-c", _RUN, when, signame, *map(str, argv)],
                           capture_output=True, text=True, env=env, timeout=300, check=False)
     assert list(system_tmp.iterdir()) == []  # no swap or scratch left in the temp dir
