@@ -96,13 +96,13 @@ def _clumpy(n: int):
     return clumpy_particles(n)
 
 
-def _snapshot(path: str, n: int):
+def _snapshot(path: str, n: int, h_scale: float):
     import h5py
 
     with h5py.File(path, "r") as f:
         box = float(f["Header"].attrs["BoxSize"])
         pos = f["PartType0/Coordinates"][:n].astype(np.float64) / box
-        hsml = f["PartType0/SmoothingLength"][:n].astype(np.float64) / box
+        hsml = f["PartType0/SmoothingLength"][:n].astype(np.float64) / box * h_scale
         mass = float(f["Header"].attrs["MassTable"][0])
     inside = np.all((pos[:, :2] - hsml[:, None] > 0.0) & (pos[:, :2] + hsml[:, None] < 1.0),
                     axis=1)
@@ -181,6 +181,10 @@ def main() -> None:
     parser.add_argument("--snapshot", help="Gadget-4 HDF5 file of the snapshot set")
     parser.add_argument("--snapshot-n", type=int, default=10**7)
     parser.add_argument("--snapshot-res", type=int, default=4096)
+    parser.add_argument("--snapshot-h-scale", type=float, default=1.0,
+                        help="factor on the smoothing lengths: 30**(-1/3) makes a file "
+                        "written with --particles 1e7 the first 10^7 rows of one written "
+                        "with --particles 3e8 --replicate 30 (same positions)")
     parser.add_argument("--peers", nargs="*", default=None,
                         help="peer names (default: all installed)")
     parser.add_argument("--baseline", help="another checkout to time in the same run")
@@ -205,7 +209,8 @@ def main() -> None:
         else:
             if not args.snapshot:
                 parser.error("--sets snapshot needs --snapshot FILE")
-            pos, hsml, masses = _snapshot(args.snapshot, args.snapshot_n)
+            pos, hsml, masses = _snapshot(args.snapshot, args.snapshot_n,
+                                          args.snapshot_h_scale)
             args.repeat = args.snapshot_repeat
             _table(f"snapshot set (first {args.snapshot_n} of {args.snapshot}, supports "
                    "inside the map)", pos, hsml, masses, args.snapshot_res, args)
