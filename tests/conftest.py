@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import os
 import selectors
+import signal
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -31,6 +32,16 @@ settings.register_profile(
     "sphooc", deadline=None, suppress_health_check=[HealthCheck.too_slow]
 )
 settings.load_profile("sphooc")
+
+# A shell starts background jobs (``cmd &`` in a script, many CI runners) with SIGINT
+# ignored, and Python then keeps it ignored: a Ctrl-C test would see no
+# KeyboardInterrupt, and the subprocesses the tests start would inherit the ignored
+# signal. Every test that interrupts something needs Python's own handler, so the suite
+# installs it (subprocesses then start with the default disposition).
+if signal.getsignal(signal.SIGINT) == signal.SIG_IGN:
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+if signal.getsignal(signal.SIGTERM) == signal.SIG_IGN:
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
 
 
 @pytest.fixture(scope="session")
