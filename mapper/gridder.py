@@ -58,6 +58,9 @@ _IN_CORE_FRACTION = _GRID_SHARE[1]
 # A slab takes at most this fraction of the budget: the deposit kernels add two
 # thread-private copies of the slab (outside the manager), and buckets need room.
 _SLAB_FRACTION = 1.0 / 16.0
+# The deposit kernels' thread-private scratch (outside the manager) takes at most this
+# fraction of the budget; a grid wider than that is deposited band by band.
+_SCRATCH_FRACTION = 1.0 / 4.0
 # Bucket blocks are sealed into ooc blocks once they hold this many particles.
 _BUCKET_PARTICLES = 1 << 15
 # Particles handed to one slab-deposit call (at most about 12 MiB of records).
@@ -297,6 +300,10 @@ class Gridder:
 
     def add_chunk(self, chunk: Any) -> None:
         """Add one ``(positions, smoothing_lengths, amounts)`` triple (see :meth:`add`)."""
+        with snsb.scratch_limit(int(_SCRATCH_FRACTION * self._manager.limit)):
+            self._add_chunk(chunk)
+
+    def _add_chunk(self, chunk: Any) -> None:
         if self._result is not None:
             raise RuntimeError("Gridder.add called after result()")
         index = self._counters["n_chunks"]
@@ -530,6 +537,10 @@ class Gridder:
             amount per unit volume (3D) or per unit area (projection); row ``i`` is row
             ``rows[0] + i`` of the full grid.
         """
+        with snsb.scratch_limit(int(_SCRATCH_FRACTION * self._manager.limit)):
+            return self._finish()
+
+    def _finish(self) -> ooc.ManagedArray:
         if self._result is None:
             if self._bucket_bytes:
                 self._pass()

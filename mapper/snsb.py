@@ -29,7 +29,9 @@ and particles count when their centre lies in ``[lo, hi)`` of the box along ``ax
 
 from __future__ import annotations
 
-from collections.abc import Callable
+import contextlib
+import contextvars
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 
 import numba
@@ -64,12 +66,41 @@ __all__ = [
     "level_plan",
     "method_help",
     "s_values_checked",
+    "scratch_limit",
     "support_reach",
 ]
 
 #: Bound on the thread-private scratch images of one call, in bytes; larger grids are
 #: deposited in bands of rows along axis 0, each band scanning the particles again.
 SCRATCH_BYTES: int = 256 * 2**20
+
+# A tighter bound set by :func:`scratch_limit` for the calls made within it (the
+# gridder sets it from its manager's budget); None: SCRATCH_BYTES alone.
+_scratch_bound: contextvars.ContextVar[int | None] = contextvars.ContextVar(
+    "sphooc_mapper_scratch_bound", default=None
+)
+
+
+@contextlib.contextmanager
+def scratch_limit(nbytes: int) -> Iterator[None]:
+    """Bound the thread-private scratch of the deposits called within the block.
+
+    The scratch images (one per thread, outside any memory manager) of a deposit are
+    at most ``min(nbytes, SCRATCH_BYTES)``; larger grids are deposited band by band,
+    each band scanning the particles again. Used by :class:`mapper.gridder.Gridder`,
+    which bounds the scratch by a quarter of its manager's budget so that a command
+    under a small budget does not allocate twice its grid beside it.
+
+    Parameters
+    ----------
+    nbytes : int
+        Bound in bytes (at least one row of one plane per thread is always allowed).
+    """
+    token = _scratch_bound.set(int(nbytes))
+    try:
+        yield
+    finally:
+        _scratch_bound.reset(token)
 
 #: Bound on the work of one call of a compiled binning kernel, in kernel evaluations
 #: (window weights for NGP/CIC/TSC) per thread (about 0.1 s). Python handles signals
@@ -100,7 +131,9 @@ def _params_3d(geometry: Geometry) -> tuple:
 
 def _bands(geometry: Geometry, slab: tuple[int, int], threads: int) -> list[tuple[int, int]]:
     plane = int(np.prod(geometry.shape[1:]))
-    rows = max(1, SCRATCH_BYTES // (8 * threads * plane))
+    bound = _scratch_bound.get()
+    limit = SCRATCH_BYTES if bound is None else min(bound, SCRATCH_BYTES)
+    rows = max(1, limit // (8 * threads * plane))
     return [(r, min(r + rows, slab[1])) for r in range(slab[0], slab[1], rows)]
 
 

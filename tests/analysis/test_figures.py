@@ -166,23 +166,26 @@ def _peak_mib(arguments: list[str]) -> float:
 
 
 @pytest.fixture(scope="module")
-def map_command_baseline(shared_data: Path, tmp_path_factory) -> float:
-    """Peak RSS (MiB) of the interpreter with everything a map command loads, and a map
-    too small to count."""
-    out = tmp_path_factory.mktemp("baseline") / "small.npy"
-    return _peak_mib(["project", str(shared_data / LCDM), "--resolution", "16",
+def map_command_npy_peak(shared_data: Path, tmp_path_factory) -> float:
+    """Peak RSS (MiB) of the same 2048^2 map command written as ``.npy`` (no figure)."""
+    out = tmp_path_factory.mktemp("npy") / "big.npy"
+    return _peak_mib(["project", str(shared_data / LCDM), "--resolution", "2048",
                       "--memory-limit", "64MiB", "--out", str(out)])
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("suffix", [".png", ".pdf", ".svg"])
 def test_figure_of_a_2048_map_stays_within_the_budget(shared_data: Path, tmp_path: Path,
-                                                      map_command_baseline: float,
+                                                      map_command_npy_peak: float,
                                                       suffix: str) -> None:
+    # What the figure adds to the map command: drawing a 2048^2 map at full resolution
+    # (PNG) or as strips (PDF, SVG) costs at most the 64 MiB budget more than writing
+    # the same map as .npy. The command's own peak against the budget is checked per
+    # command in test_reliability_budget.py.
     out = tmp_path / f"big{suffix}"
     peak = _peak_mib(["project", str(shared_data / LCDM), "--resolution", "2048",
                       "--memory-limit", "64MiB", "--out", str(out)])
-    assert peak <= 64 + map_command_baseline + 64, (peak, map_command_baseline)
+    assert peak <= map_command_npy_peak + 64, (peak, map_command_npy_peak)
     if suffix == ".png":
         # At full resolution: 2048 x 2048 map pixels in the image.
         height, width = mpimg.imread(out).shape[:2]
