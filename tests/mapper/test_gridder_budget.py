@@ -7,15 +7,20 @@ import pytest
 
 from sphooc import mapper, ooc
 
+BOX = [(0.0, 1.0)] * 3
+
+
+def _particles(n: int, seed: int, smoothing: tuple[float, float]) -> tuple:
+    rng = np.random.default_rng(seed)
+    return (rng.uniform(0.0, 1.0, (n, 3)), rng.uniform(*smoothing, n),
+            rng.uniform(0.5, 1.5, n))
+
 
 @pytest.mark.parametrize("limit", ["256KiB", "1MiB"])
 def test_small_budget_grids_with_default_bucket_blocks(limit: str) -> None:
-    rng = np.random.default_rng(3)
     n = 50_000
-    positions = rng.uniform(0.0, 1.0, (n, 3))
-    smoothing_lengths = rng.uniform(0.01, 0.1, n)
-    masses = rng.uniform(0.5, 1.5, n)
-    box = [(0.0, 1.0)] * 3
+    positions, smoothing_lengths, masses = _particles(n, 3, (0.01, 0.1))
+    box = BOX
     expected = mapper.grid(positions, smoothing_lengths, masses, box=box, shape=32)
     with ooc.MemoryManager(limit, swap_policy="extend") as manager:
         chunks = [(positions[i : i + 10_000], smoothing_lengths[i : i + 10_000],
@@ -32,12 +37,8 @@ def test_deposit_scratch_stays_within_a_quarter_of_the_budget(monkeypatch, level
     # that holds the grid in one block they must not add twice the grid beside it.
     from sphooc.mapper import snsb
 
-    rng = np.random.default_rng(4)
-    n = 20_000
-    positions = rng.uniform(0.0, 1.0, (n, 3))
-    smoothing_lengths = rng.uniform(0.005, 0.05, n)
-    masses = rng.uniform(0.5, 1.5, n)
-    box = [(0.0, 1.0)] * 3
+    positions, smoothing_lengths, masses = _particles(20_000, 4, (0.005, 0.05))
+    box = BOX
     shape = (256, 256)
     expected = mapper.project(positions, smoothing_lengths, masses, box=box, shape=shape,
                               levels=levels)
