@@ -17,7 +17,14 @@ the ratios compare like with like on a noisy machine:
   particles, for snapshots whose fields do not fit in memory); uncapped;
 * ``project``: ``sphooc project SNAPSHOT --resolution R --memory-limit BUDGET --out
   X.npy`` inside ``../shared/tools/memcap CGROUP``, timed from the start of the process
-  (imports, kernel loading and the figure-free output included).
+  (imports, kernel loading and the figure-free output included);
+* ``peer`` (``--peer``, when py-sphviewer2 is installed): the fastest peer, end to end
+  in the same cgroup: the two fields read with h5py in ``--peer-rows`` blocks, each block
+  rendered by ``sphviewer2.render`` (periodic, the whole box, its nested grids) and the
+  maps summed (a projection is linear in the particles, so the sum is the map of all).
+  Its map is compared with sphooc's: the L1 difference of the two maps, each divided by
+  its own sum (the peer's kernel is not sphooc's, so this includes the kernel's
+  difference), and each map's mass error.
 
 Every child reports its wall time, its CPU time (all threads: on a shared machine the
 figure least bent by other load), ``VmHWM``, ``RssAnon`` and the bytes it read from
@@ -88,6 +95,61 @@ def child_h5py(args: argparse.Namespace) -> dict:
     return {"seconds": time.perf_counter() - start, "bytes": nbytes}
 
 
+def child_peer(args: argparse.Namespace) -> dict:
+    """py-sphviewer2 over the snapshot in row blocks, maps summed; returns the figures."""
+    import h5py
+    import numba
+    import numpy as np
+    import sphviewer2
+
+    start = time.perf_counter()
+    level = int(np.rint(np.log2(args.resolution)))
+    if 2**level != args.resolution:
+        raise SystemExit(f"py-sphviewer2 needs a power of two pixels per side, not "
+                         f"{args.resolution}")
+    image = None
+    read_seconds = 0.0
+    with h5py.File(args.snapshot, "r") as f:
+        gas = f["PartType0"]
+        box = float(f["Header"].attrs["BoxSize"])
+        mass = float(f["Header"].attrs["MassTable"][0])
+        total = gas["Coordinates"].shape[0]
+        rows = args.peer_rows
+        pos = np.empty((rows, 3), np.float32)
+        hsml = np.empty(rows, np.float32)
+        masses = np.full(rows, mass)
+        for a in range(0, total, rows):
+            n = min(rows, total - a)
+            t0 = time.perf_counter()
+            gas["Coordinates"].read_direct(pos, np.s_[a:a + n], np.s_[:n])
+            gas["SmoothingLength"].read_direct(hsml, np.s_[a:a + n], np.s_[:n])
+            read_seconds += time.perf_counter() - t0
+            part, _ = sphviewer2.render(
+                pos[:n, 0], pos[:n, 1], pos[:n, 2], hsml[:n], masses[:n], Lbox=box,
+                periodic=True, r_max=level, num_threads=numba.get_num_threads(),
+            )  # fmt: skip
+            image = part if image is None else image + part
+    seconds = time.perf_counter() - start
+    # Its images are [iy, ix], amount per unit area; sphooc's are [ix, iy].
+    image = np.ascontiguousarray(np.asarray(image, dtype=np.float64).T)
+    np.save(Path(args.out_dir) / "peer.npy", image)
+    error = float(image.sum() * (box / args.resolution) ** 2 / (mass * total) - 1.0)
+    return {"seconds": seconds, "read_seconds": read_seconds, "mass_error": error}
+
+
+def compare_maps(out_dir: Path) -> dict:
+    """L1 difference of sphooc's and the peer's maps, each divided by its own sum."""
+    import numpy as np
+
+    ours = np.load(out_dir / "map.npy", mmap_mode="r")
+    peer = np.load(out_dir / "peer.npy", mmap_mode="r")
+    ours_sum, peer_sum = float(ours.sum(dtype=np.float64)), float(peer.sum(dtype=np.float64))
+    l1 = float(np.abs(ours / ours_sum - peer / peer_sum).sum())
+    # The transposed orientation too, so that a flipped convention shows at once.
+    l1_transposed = float(np.abs(ours / ours_sum - peer.T / peer_sum).sum())
+    return {"peer_l1_of_normalised_maps": l1, "peer_l1_transposed": l1_transposed}
+
+
 def child_in_memory(args: argparse.Namespace) -> dict:
     """The in-memory mapper on the same particles; returns the figures."""
     import numpy as np
@@ -135,7 +197,8 @@ def child_project(args: argparse.Namespace) -> dict:
     seconds = time.perf_counter() - start
     if code:
         raise SystemExit(code)
-    out.unlink(missing_ok=True)
+    if not args.peer:
+        out.unlink(missing_ok=True)  # kept only to compare with the peer's map
     return {"seconds": seconds}
 
 
@@ -146,7 +209,9 @@ def run_child(mode: str, args: argparse.Namespace, cap: str | None, code: Path) 
                "--out-dir", str(args.out_dir)]
     if args.in_memory_rows is not None:
         command += ["--in-memory-rows", str(args.in_memory_rows)]
-    command += ["--options", shlex.join(args.extra)]
+    command += ["--options", shlex.join(args.extra), "--peer-rows", str(args.peer_rows)]
+    if args.peer:
+        command.append("--peer")
     if cap is not None:
         command = [str(MEMCAP), cap, *command]
     env = {**os.environ, "PYTHONPATH": str(code), "SPHOOC_CODE_ROOT": str(code)}
@@ -157,6 +222,7 @@ def run_child(mode: str, args: argparse.Namespace, cap: str | None, code: Path) 
     result = json.loads(lines[-1])
     errors = done.stderr.strip().splitlines()
     result["stderr_tail"] = errors[-4:]
+    result["stdout_tail"] = lines[-4:-1]
     if cap is not None:
         result["memcap"] = next((e for e in reversed(errors) if e.startswith("memcap:")), "")
     return result
@@ -174,7 +240,11 @@ def main() -> None:
     parser.add_argument("--code", type=Path, default=ROOT,
                         help="checkout whose sphooc runs the project step")
     parser.add_argument("--name", default=None, help="name of the output JSON")
-    parser.add_argument("--child", choices=("h5py", "in_memory", "project"))
+    parser.add_argument("--peer", action="store_true",
+                        help="also run py-sphviewer2 over the snapshot in the same cgroup")
+    parser.add_argument("--peer-rows", type=int, default=1 << 22,
+                        help="rows per py-sphviewer2 block (default 4M)")
+    parser.add_argument("--child", choices=("h5py", "in_memory", "project", "peer"))
     parser.add_argument("--out-dir", type=Path, default=OUT / "project_end_to_end")
     parser.add_argument("--options", default="",
                         help="extra sphooc project options, quoted: --options '--levels 1'")
@@ -183,7 +253,7 @@ def main() -> None:
     if args.child:
         cold = drop_caches()
         figures = {"h5py": child_h5py, "in_memory": child_in_memory,
-                   "project": child_project}[args.child](args)
+                   "project": child_project, "peer": child_peer}[args.child](args)
         # CPU of the whole process (every thread), the figure least bent by other load.
         print(json.dumps({"mode": args.child, "cold": cold, "read_bytes": _io_read_bytes(),
                           "process_cpu_seconds": time.process_time(), **figures,
@@ -197,6 +267,9 @@ def main() -> None:
         print(json.dumps(results["in_memory"]), flush=True)
     results["project"] = run_child("project", args, args.cgroup, args.code)
     print(json.dumps(results["project"]), flush=True)
+    if args.peer:
+        results["peer"] = run_child("peer", args, args.cgroup, ROOT)
+        print(json.dumps(results["peer"]), flush=True)
     summary = {
         "snapshot": args.snapshot, "resolution": args.resolution, "budget": args.budget,
         "cgroup": args.cgroup, "code": str(args.code), "extra": args.extra,
@@ -219,6 +292,16 @@ def main() -> None:
                                                   / mem["scaled_seconds"], 3)
         summary["project_over_in_memory_cpu"] = round(
             results["project"]["process_cpu_seconds"] / mem["scaled_cpu_seconds"], 3)
+    if "peer" in results:
+        summary["peer_s"] = round(results["peer"]["seconds"], 2)
+        summary["peer_cpu_s"] = round(results["peer"]["process_cpu_seconds"], 2)
+        summary["project_over_peer"] = round(results["project"]["seconds"]
+                                             / results["peer"]["seconds"], 3)
+        summary["peer_memcap"] = results["peer"]["memcap"]
+        summary["peer_mass_error"] = results["peer"]["mass_error"]
+        summary.update(compare_maps(args.out_dir))
+        for name in ("map.npy", "peer.npy"):
+            (args.out_dir / name).unlink(missing_ok=True)
     name = args.name or f"{Path(args.snapshot).stem}_{args.resolution}"
     OUT.mkdir(parents=True, exist_ok=True)
     (OUT / f"project_end_to_end_{name}.json").write_text(json.dumps(summary, indent=1))
