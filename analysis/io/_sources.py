@@ -10,7 +10,7 @@ re-opens its file on demand.
 from __future__ import annotations
 
 import os
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -311,8 +311,9 @@ class ConcatSource(RowSource):
         self.dtype = first.dtype
         self.description = description
 
-    def _read(self, start: int, stop: int) -> np.ndarray:
-        pieces = []
+    def _overlaps(self, start: int, stop: int) -> Iterator[tuple[Any, int, int, int]]:
+        # (part, its first and end row, the first row of the whole) of each part that
+        # holds some of the rows [start, stop), in order.
         first = int(np.searchsorted(self.bounds, start, side="right")) - 1
         for i in range(max(first, 0), len(self.parts)):
             lo, hi = int(self.bounds[i]), int(self.bounds[i + 1])
@@ -320,7 +321,10 @@ class ConcatSource(RowSource):
                 break
             a, b = max(start, lo), min(stop, hi)
             if b > a:
-                pieces.append(self.parts[i][a - lo : b - lo])
+                yield self.parts[i], a - lo, b - lo, a
+
+    def _read(self, start: int, stop: int) -> np.ndarray:
+        pieces = [part[lo:hi] for part, lo, hi, _ in self._overlaps(start, stop)]
         if not pieces:
             return np.empty((0, *self.shape[1:]), dtype=self.dtype)
         return pieces[0] if len(pieces) == 1 else np.concatenate(pieces)
@@ -330,14 +334,8 @@ class ConcatSource(RowSource):
         from sphooc.ooc.scan import read_rows_into
 
         self._check_out(start, stop, out)
-        first = int(np.searchsorted(self.bounds, start, side="right")) - 1
-        for i in range(max(first, 0), len(self.parts)):
-            lo, hi = int(self.bounds[i]), int(self.bounds[i + 1])
-            if lo >= stop:
-                break
-            a, b = max(start, lo), min(stop, hi)
-            if b > a:
-                read_rows_into(self.parts[i], a - lo, b - lo, out[a - start:b - start])
+        for part, lo, hi, row in self._overlaps(start, stop):
+            read_rows_into(part, lo, hi, out[row - start : row - start + hi - lo])
 
 
 class ConstantSource(RowSource):
