@@ -61,19 +61,26 @@ def _run(tmp_path, when, signame, *argv, console=False):
     return done
 
 
-@pytest.mark.slow
-@pytest.mark.parametrize(("signame", "status"), [("SIGTERM", 143), ("SIGINT", 130)])
-def test_signal_while_writing_a_grid_leaves_nothing(snapshot, tmp_path, signame, status):
+def _check_grid_stopped(snapshot, tmp_path, signame, status, *, console=False):
+    # A signal while ``sphooc grid`` writes a slab: its exit status, one line saying so,
+    # and nothing left of the output or of the swap.
     swap = tmp_path / "swap"
     swap.mkdir()
     done = _run(tmp_path, "slab", signame, "grid", snapshot, "--resolution", "64",
-                "--memory-limit", "1MiB", "--swap-dir", swap, "--out", tmp_path / "g.zarr")
+                "--memory-limit", "1MiB", "--swap-dir", swap, "--out", tmp_path / "g.zarr",
+                console=console)
     assert done.returncode == status, done.stderr
     what = "SIGTERM" if signame == "SIGTERM" else "Ctrl-C"
     assert done.stderr.strip().splitlines() == [
         f"sphooc grid: stopped by {what}; no partial output was kept"]
     assert sorted(p.name for p in tmp_path.iterdir()) == ["S.hdf5", "swap"]
     assert list(swap.iterdir()) == []
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(("signame", "status"), [("SIGTERM", 143), ("SIGINT", 130)])
+def test_signal_while_writing_a_grid_leaves_nothing(snapshot, tmp_path, signame, status):
+    _check_grid_stopped(snapshot, tmp_path, signame, status)
 
 
 @pytest.mark.slow
@@ -86,23 +93,12 @@ def test_ctrl_c_inside_the_s_value_kernel(snapshot, tmp_path):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["S.hdf5"]
 
 
-
 @pytest.mark.slow
 @pytest.mark.parametrize(("signame", "status"), [("SIGTERM", 143), ("SIGINT", 130)])
 def test_console_exits_at_once_after_a_signal(snapshot, tmp_path, signame, status):
     """The console entry point skips the module teardown after a signal (1-2 s of a
     busy machine), but still runs the exit handlers: the swap directory is removed."""
-    swap = tmp_path / "swap"
-    swap.mkdir()
-    done = _run(tmp_path, "slab", signame, "grid", snapshot, "--resolution", "64",
-                "--memory-limit", "1MiB", "--swap-dir", swap, "--out", tmp_path / "g.zarr",
-                console=True)
-    assert done.returncode == status, done.stderr
-    what = "SIGTERM" if signame == "SIGTERM" else "Ctrl-C"
-    assert done.stderr.strip().splitlines() == [
-        f"sphooc grid: stopped by {what}; no partial output was kept"]
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["S.hdf5", "swap"]
-    assert list(swap.iterdir()) == []
+    _check_grid_stopped(snapshot, tmp_path, signame, status, console=True)
 
 
 @pytest.mark.slow
