@@ -1,7 +1,8 @@
 """Writers of small snapshot files in every supported format, for round-trip tests.
 
 They are written independently of the readers: h5py for HDF5, ``struct`` for the
-Gadget binary records.
+Gadget binary records. Also the count of bytes this process has read, for the tests of
+what a reader reads.
 """
 
 from __future__ import annotations
@@ -25,6 +26,32 @@ GADGET4_SCALINGS = {
     "SmoothingLength": (1, 0, 0, 1.0, -1.0),
     "InternalEnergy": (0, 0, 2, 0.0, 0.0),
 }
+
+
+def bytes_read() -> int:
+    """Bytes this process has read through read()/pread() (h5py included), cached or not."""
+    with open("/proc/self/io") as f:
+        for line in f:
+            if line.startswith("rchar:"):
+                return int(line.split()[1])
+    raise RuntimeError("no rchar in /proc/self/io")
+
+
+def write_one_type_header(f: h5py.File, part_type: int, count: int, mass: float,
+                          box: float) -> None:
+    """A Gadget HDF5 ``Header`` of ``count`` particles of one type, of one mass each."""
+    counts = np.zeros(6, dtype=np.uint64)
+    counts[part_type] = count
+    masses = np.zeros(6)
+    masses[part_type] = mass
+    header = f.create_group("Header")
+    header.attrs["NumPart_ThisFile"] = counts.astype(np.uint32)
+    header.attrs["NumPart_Total"] = counts
+    header.attrs["MassTable"] = masses
+    header.attrs["BoxSize"] = box
+    header.attrs["Time"] = 1.0
+    header.attrs["Redshift"] = 0.0
+    header.attrs["NumFilesPerSnapshot"] = 1
 
 
 def particles(rng: np.random.Generator, counts: dict[int, int], box: float = 100.0,

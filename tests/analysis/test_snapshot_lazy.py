@@ -5,6 +5,7 @@ from __future__ import annotations
 import h5py
 import numpy as np
 import pytest
+from _snapfiles import bytes_read, write_one_type_header
 
 from sphooc import analysis, ooc
 
@@ -15,26 +16,10 @@ N_BIG = 16 * N
 BUDGET_BIG = 256 << 20
 
 
-def _rchar() -> int:
-    # Bytes this process read through read()/pread() (h5py included), page cache or not.
-    with open("/proc/self/io") as f:
-        for line in f:
-            if line.startswith("rchar:"):
-                return int(line.split()[1])
-    raise RuntimeError("no rchar in /proc/self/io")
-
-
 def _write(path, N):
     step = 1_200_000
     with h5py.File(path, "w") as f:
-        header = f.create_group("Header")
-        header.attrs["NumPart_ThisFile"] = np.array([0, N, 0, 0, 0, 0], dtype=np.uint32)
-        header.attrs["NumPart_Total"] = np.array([0, N, 0, 0, 0, 0], dtype=np.uint64)
-        header.attrs["MassTable"] = np.array([0, 1.0, 0, 0, 0, 0])
-        header.attrs["BoxSize"] = 1000.0
-        header.attrs["Time"] = 1.0
-        header.attrs["Redshift"] = 0.0
-        header.attrs["NumFilesPerSnapshot"] = 1
+        write_one_type_header(f, 1, N, mass=1.0, box=1000.0)
         group = f.create_group("PartType1")
         coordinates = group.create_dataset("Coordinates", (N, 3), dtype="f4")
         velocities = group.create_dataset("Velocities", (N, 3), dtype="f4")
@@ -71,12 +56,12 @@ def test_lazy_load_of_4gib_under_256mib(tmp_path):
 
 def _check_lazy(bigfile, N, BUDGET):
     with ooc.MemoryManager(BUDGET) as manager:
-        before = _rchar()
+        before = bytes_read()
         snap = analysis.load(bigfile, manager=manager)
         assert len(snap.dm) == N
         field = snap.dm["Coordinates"]
         assert field.shape == (N, 3)
-        assert _rchar() - before < 1 << 20  # headers only
+        assert bytes_read() - before < 1 << 20  # headers only
         assert manager.stats()["source_bytes_read"] == 0
 
         # A few rows read one block, not the field.
@@ -87,7 +72,7 @@ def _check_lazy(bigfile, N, BUDGET):
         assert 0 < stats["source_bytes_read"] <= 8 << 20
 
         # A const scan of one field reads that field once, writes no swap, stays in budget.
-        before = _rchar()
+        before = bytes_read()
         total = 0.0
         for _, _, block in snap.dm["Velocities"].iter_blocks():
             total += float(block.sum(dtype=np.float64))
@@ -96,7 +81,7 @@ def _check_lazy(bigfile, N, BUDGET):
         velocity_bytes = N * 3 * 4
         assert stats["bytes_written"] == 0 and stats["swap_outs"] == 0
         assert stats["peak_resident_bytes"] <= BUDGET
-        read = _rchar() - before
+        read = bytes_read() - before
         # Once, up to a few blocks re-read after a preloaded block decayed (<= 2 %).
         slack = max(16 << 20, velocity_bytes // 50)
         assert velocity_bytes <= read < velocity_bytes + slack
@@ -104,8 +89,8 @@ def _check_lazy(bigfile, N, BUDGET):
 
         # A region selection scans Coordinates only; ParticleIDs of the few selected.
         part = snap.dm.select(analysis.Slab("x", 10, 11))
-        before = _rchar()
+        before = bytes_read()
         ids = np.asarray(part["ParticleIDs"])
         assert len(ids) == N // 1000 and np.all(ids % 1000 == 10)
-        assert _rchar() - before >= N * 12  # the coordinates, once
+        assert bytes_read() - before >= N * 12  # the coordinates, once
         assert manager.stats()["bytes_written"] == 0

@@ -7,6 +7,7 @@ import itertools
 import h5py
 import numpy as np
 import pytest
+from _snapfiles import bytes_read, write_one_type_header
 
 from sphooc import analysis, ooc
 from sphooc.analysis.io._sources import HDF5DatasetSource, close_hdf5
@@ -15,25 +16,10 @@ N = 600_000  # 16 bytes a particle of Coordinates and SmoothingLength: 9.6 MB
 BUDGET = 1 << 20
 
 
-def _rchar() -> int:
-    with open("/proc/self/io") as f:
-        for line in f:
-            if line.startswith("rchar:"):
-                return int(line.split()[1])
-    raise RuntimeError("no rchar in /proc/self/io")
-
-
 def _write(path, n=N, **dataset_options):
     rng = np.random.default_rng(3)
     with h5py.File(path, "w") as f:
-        header = f.create_group("Header")
-        header.attrs["NumPart_ThisFile"] = np.array([n, 0, 0, 0, 0, 0], dtype=np.uint64)
-        header.attrs["NumPart_Total"] = np.array([n, 0, 0, 0, 0, 0], dtype=np.uint64)
-        header.attrs["MassTable"] = np.array([0.5, 0, 0, 0, 0, 0])
-        header.attrs["BoxSize"] = 100.0
-        header.attrs["Time"] = 1.0
-        header.attrs["Redshift"] = 0.0
-        header.attrs["NumFilesPerSnapshot"] = 1
+        write_one_type_header(f, 0, n, mass=0.5, box=100.0)
         gas = f.create_group("PartType0")
         gas.create_dataset("Coordinates", data=rng.uniform(0, 100, (n, 3)).astype(np.float32),
                            **dataset_options)
@@ -53,12 +39,12 @@ def test_a_map_scan_reads_each_byte_once_under_a_small_budget(snapshot_file) -> 
         hsml = f["PartType0/SmoothingLength"][:].astype(np.float32)
     with ooc.MemoryManager(BUDGET) as manager:
         snap = analysis.load(snapshot_file, manager=manager)
-        before = _rchar()
+        before = bytes_read()
         got = {"Coordinates": [], "SmoothingLength": [], "Masses": []}
         for chunk in snap.gas.iter_chunks(["Coordinates", "SmoothingLength", "Masses"]):
             for name, rows in chunk.items():
                 got[name].append(rows.copy())
-        read = _rchar() - before
+        read = bytes_read() - before
         stats = manager.stats()
         assert stats["peak_resident_bytes"] <= BUDGET
         assert stats["resident_bytes"] == 0  # nothing of the scan stays resident
