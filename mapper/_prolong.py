@@ -63,55 +63,78 @@ def child_weights(factor: int, width: int = 3) -> np.ndarray:
     return weights
 
 
-@numba.njit(parallel=True, cache=True, nogil=True)
+# The fields are finite (checked inputs), so NaN/inf semantics are not needed; with them
+# off, LLVM turns the limiter's min/max into selects. No reassociation: the sums keep
+# their order, so the result is the same to the bit.
+@numba.njit(parallel=True, cache=True, nogil=True, fastmath={"nnan", "ninf"})
 def smooth_axis(src, dst, axis, periodic, coef):  # pragma: no cover - compiled
     """``dst = src + coef * (second difference of src along axis)``, conservative."""
     n0, n1, n2 = src.shape
-    n = src.shape[axis]
-    for i in prange(n0):
-        for j in range(n1):
-            for k in range(n2):
-                c = src[i, j, k]
-                # (the prange index is unsigned: cast, or the branches unify to float)
-                m = np.int64(i) if axis == 0 else (np.int64(j) if axis == 1 else np.int64(k))
-                lo = c
-                hi = c
-                if m > 0 or periodic:
-                    mm = (m - 1) % n
-                    if axis == 0:
-                        lo = src[mm, j, k]
-                    elif axis == 1:
-                        lo = src[i, mm, k]
-                    else:
-                        lo = src[i, j, mm]
-                if m < n - 1 or periodic:
-                    mp = (m + 1) % n
-                    if axis == 0:
-                        hi = src[mp, j, k]
-                    elif axis == 1:
-                        hi = src[i, mp, k]
-                    else:
-                        hi = src[i, j, mp]
-                dst[i, j, k] = c + _flux(c, hi, coef) + _flux(c, lo, coef)
+    # One loop nest per axis, the neighbours' indices found once per row or column
+    # (no modulo per cell), so that the innermost loop runs over contiguous cells.
+    if axis == 0:
+        for i in prange(n0):
+            below = _neighbour(np.int64(i), -1, n0, periodic)
+            above = _neighbour(np.int64(i), 1, n0, periodic)
+            for j in range(n1):
+                for k in range(n2):
+                    c = src[i, j, k]
+                    lo = src[below, j, k] if below >= 0 else c
+                    hi = src[above, j, k] if above >= 0 else c
+                    dst[i, j, k] = _smoothed(c, lo, hi, coef)
+    elif axis == 1:
+        for i in prange(n0):
+            for j in range(n1):
+                below = _neighbour(np.int64(j), -1, n1, periodic)
+                above = _neighbour(np.int64(j), 1, n1, periodic)
+                for k in range(n2):
+                    c = src[i, j, k]
+                    lo = src[i, below, k] if below >= 0 else c
+                    hi = src[i, above, k] if above >= 0 else c
+                    dst[i, j, k] = _smoothed(c, lo, hi, coef)
+    else:
+        for i in prange(n0):
+            for j in range(n1):
+                for k in range(n2):
+                    below = _neighbour(np.int64(k), -1, n2, periodic)
+                    above = _neighbour(np.int64(k), 1, n2, periodic)
+                    c = src[i, j, k]
+                    lo = src[i, j, below] if below >= 0 else c
+                    hi = src[i, j, above] if above >= 0 else c
+                    dst[i, j, k] = _smoothed(c, lo, hi, coef)
 
 
 @numba.njit(cache=True, inline="always")
-def _sharpen(a, b, f):  # pragma: no cover - compiled
-    # A sharpening flux between cells of one sign takes at most half the donor's value.
-    if f < 0.0:
-        return max(f, -0.5 * a)
-    return min(f, 0.5 * b)
+def _neighbour(m, step, n, periodic):  # pragma: no cover - compiled
+    # Index of the neighbour of m at m + step (step = +-1) along an axis of n cells;
+    # -1 where there is none (an end of a non-periodic axis).
+    q = m + step
+    if q < 0:
+        return n - 1 if periodic else -1
+    if q >= n:
+        return 0 if periodic else -1
+    return q
+
+
+@numba.njit(cache=True, inline="always")
+def _smoothed(c, lo, hi, coef):  # pragma: no cover - compiled
+    # A cell plus what flows in through its two faces (hi first: the order of the sum
+    # is part of the result, to the bit).
+    return c + _flux(c, hi, coef) + _flux(c, lo, coef)
 
 
 @numba.njit(cache=True, inline="always")
 def _flux(a, b, coef):  # pragma: no cover - compiled
     # What cell a receives through its face with cell b; antisymmetric, so the sum is
-    # kept. Sharpening (coef < 0) is limited so that no cell changes sign.
+    # kept. Sharpening (coef < 0) is limited so that no cell changes sign: between cells
+    # of one sign (that of a + b) a flux takes at most half of the donor's value. Written
+    # without branches on the data (a sign factor and a clamp), so that it vectorises.
     f = coef * (b - a)
     if coef < 0.0:
-        if a + b >= 0.0:
-            return _sharpen(max(a, 0.0), max(b, 0.0), f)
-        return -_sharpen(max(-a, 0.0), max(-b, 0.0), -f)
+        sign = 1.0 if a + b >= 0.0 else -1.0
+        donor = 0.5 * max(sign * a, 0.0)
+        receiver = 0.5 * max(sign * b, 0.0)
+        return sign * min(max(sign * f, -donor), receiver)
     return f
 
 
