@@ -466,6 +466,9 @@ def local_cluster(workers: int) -> Iterator[Any]:
             LocalCluster(n_workers=int(workers), threads_per_worker=1, processes=True,
                          dashboard_address=None, env={"NUMBA_NUM_THREADS": share},
                          silence_logs=logging.ERROR,
+                         # A terminal's Ctrl-C reaches the workers too; the command
+                         # handles it alone (one line, no traceback per worker).
+                         preload=["sphooc.analysis._dask_worker"],
                          scheduler_kwargs={"dashboard": False,
                                            "dashboard_address": "127.0.0.1:0"}) as cluster, \
             Client(cluster, set_as_default=False) as client:

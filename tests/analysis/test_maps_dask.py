@@ -402,3 +402,39 @@ def test_the_cli_starts_and_closes_a_local_cluster(gadget4, tmp_path, capsys, mo
     expected = maps.grid(sphooc.load(gadget4).gas, "Temperature", resolution=8)
     assert np.abs(np.load(out) - expected.to_numpy()).max() <= (
         TOLERANCE * np.abs(expected.to_numpy()).max())
+
+
+_CTRL_C_TO_THE_GROUP = """
+import os, signal, sys
+from sphooc.analysis import _dask_snapshot
+from sphooc.analysis.cli import main
+
+real_map_rows = _dask_snapshot.map_rows
+def map_rows(*args, **kwargs):
+    # The cluster is up, its workers started: Ctrl-C as a terminal sends it, to the
+    # whole process group (this process and its worker processes).
+    os.killpg(os.getpgrp(), signal.SIGINT)
+    return real_map_rows(*args, **kwargs)
+_dask_snapshot.map_rows = map_rows
+sys.exit(main(sys.argv[1:]))
+"""
+
+
+@pytest.mark.slow
+def test_ctrl_c_with_workers_prints_one_line(gadget4, tmp_path):
+    """A terminal's Ctrl-C reaches the worker processes too: they leave it to the
+    command, which stops with one line and no traceback of any process."""
+    import subprocess
+    import sys
+
+    out = tmp_path / "m.npy"
+    done = subprocess.run(
+        [sys.executable, "-c", _CTRL_C_TO_THE_GROUP, "project", str(gadget4),
+         "--resolution", "16", "--workers", "2", "--no-progress", "--out", str(out)],
+        capture_output=True, text=True, timeout=_WORKERS_TIMEOUT_S,
+        start_new_session=True,  # its own process group: the signal reaches no one else
+    )  # fmt: skip
+    assert done.returncode == 130, done.stderr
+    assert done.stderr.strip().splitlines() == [
+        "sphooc project: stopped by Ctrl-C; no partial output was kept"]
+    assert not out.exists()
