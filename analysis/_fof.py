@@ -10,11 +10,14 @@ import numpy as np
 from numba import njit
 
 __all__ = [
+    "N_COLUMNS",
     "cell_keys",
     "centres_of_mass",
+    "join_runs",
     "link_runs",
     "original_roots",
     "resolve_roots",
+    "smallest_members",
 ]
 
 # Neighbour columns of the half stencil on cells of side <= b / sqrt(3): (dx, dy) with
@@ -26,6 +29,8 @@ _COLUMNS = np.array(
     + [(dx, dy, -2) for dx in (1, 2) for dy in (-2, -1, 0, 1, 2)],
     dtype=np.int64,
 )
+#: Length of the ``pointers`` argument of :func:`link_runs`.
+N_COLUMNS = _COLUMNS.shape[0]
 
 
 @njit(cache=True)
@@ -110,6 +115,18 @@ def _search(keys: np.ndarray, target: int) -> int:
 
 
 @njit(cache=True)
+def join_runs(run_start: np.ndarray, r_first: int, r_stop: int, parent: np.ndarray) -> None:
+    """Make each run ``r_first <= r < r_stop`` one set rooted at its first particle.
+
+    Particles sharing a cell are friends by construction (cells <= b / sqrt(3)).
+    """
+    for r in range(r_first, r_stop):
+        first = run_start[r]
+        for a in range(first + 1, run_start[r + 1]):
+            parent[a] = first
+
+
+@njit(cache=True)
 def link_runs(
     positions: np.ndarray,
     run_start: np.ndarray,
@@ -118,28 +135,29 @@ def link_runs(
     periodic: np.ndarray,
     box: np.ndarray,
     linking_length: float,
+    r_first: int,
+    r_stop: int,
+    pointers: np.ndarray,
     parent: np.ndarray,
 ) -> None:
-    """Friends-of-friends union-find over particles sorted by cell (cells <= b / sqrt(3)).
+    """Friends-of-friends union-find of runs ``r_first <= r < r_stop`` with their neighbours.
 
     ``positions`` are sorted by cell key; run ``r`` (particles ``run_start[r]`` to
     ``run_start[r + 1]``) is the content of the cell with key ``run_keys[r]``
-    (increasing). Particles sharing a cell are friends by construction; two cells are
+    (increasing), already one set (:func:`join_runs` over all runs). Two cells are
     merged at their first pair within the linking length, and skipped when already one
-    set, so dense regions cost about one test per pair of neighbouring cells.
-    ``parent`` must start as ``arange(n)``; roots stay the smallest index of their set.
-    ``box`` is the period along periodic axes.
+    set, so dense regions cost about one test per pair of neighbouring cells. Called
+    on consecutive ranges of runs from 0, it does what one call over all runs does:
+    ``pointers`` (``zeros(len(_COLUMNS))`` before the first call) carries each
+    neighbour column's scan position from one call to the next. ``parent`` starts as
+    ``arange(n)``; roots stay the smallest index of their set. ``box`` is the period
+    along periodic axes.
     """
     n_runs = run_keys.shape[0]
     nx, ny, nz = n_cells[0], n_cells[1], n_cells[2]
     ll2 = linking_length * linking_length
     half = 0.5 * box
-    for r in range(n_runs):
-        first = run_start[r]
-        for a in range(first + 1, run_start[r + 1]):
-            parent[a] = first
-    pointers = np.zeros(_COLUMNS.shape[0], dtype=np.int64)
-    for r in range(n_runs):
+    for r in range(r_first, r_stop):
         key = run_keys[r]
         iz = key % nz
         iy = (key // nz) % ny
@@ -189,9 +207,9 @@ def link_runs(
 
 
 @njit(cache=True)
-def resolve_roots(parent: np.ndarray, roots: np.ndarray) -> None:
-    """Write the root (smallest member index) of every particle's set into ``roots``."""
-    for i in range(parent.shape[0]):
+def resolve_roots(parent: np.ndarray, start: int, stop: int, roots: np.ndarray) -> None:
+    """Write the root (smallest member index) of particles ``start:stop`` into ``roots``."""
+    for i in range(start, stop):
         roots[i] = _find(parent, i)
 
 
@@ -236,17 +254,29 @@ def centres_of_mass(
 
 
 @njit(cache=True)
-def original_roots(sorted_roots: np.ndarray, order: np.ndarray, roots: np.ndarray) -> None:
-    """Map roots found on cell-sorted particles back to the smallest original index.
+def smallest_members(
+    sorted_roots: np.ndarray, order: np.ndarray, start: int, stop: int, smallest: np.ndarray
+) -> None:
+    """Lower ``smallest[r]`` to the least input index of sorted particles ``start:stop`` in ``r``.
 
     ``sorted_roots[a]`` is the set of sorted particle ``a`` (``order[a]`` in the input);
-    ``roots[order[a]]`` receives the smallest original index in that set.
+    ``smallest`` starts as ``n`` everywhere.
     """
-    n = order.shape[0]
-    smallest = np.full(n, n, dtype=np.int64)
-    for a in range(n):
+    for a in range(start, stop):
         r = sorted_roots[a]
         if order[a] < smallest[r]:
             smallest[r] = order[a]
-    for a in range(n):
+
+
+@njit(cache=True)
+def original_roots(
+    sorted_roots: np.ndarray, order: np.ndarray, smallest: np.ndarray, start: int, stop: int,
+    roots: np.ndarray,
+) -> None:
+    """Map roots found on cell-sorted particles ``start:stop`` back to original indices.
+
+    ``roots[order[a]]`` receives ``smallest[sorted_roots[a]]``, the smallest original
+    index in the set (:func:`smallest_members` over all particles first).
+    """
+    for a in range(start, stop):
         roots[order[a]] = smallest[sorted_roots[a]]

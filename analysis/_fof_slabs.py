@@ -21,11 +21,13 @@ from typing import Any, NamedTuple
 import numpy as np
 from numba import njit
 
+from sphooc.analysis import _fof_core
 from sphooc.analysis._fof_core import (
     absolute_linking_length,
     group_sums,
     link_in_core,
     rank_groups,
+    row_pieces,
 )
 from sphooc.errors import InputError
 
@@ -65,8 +67,8 @@ def _union_edges(parent: np.ndarray, a: np.ndarray, b: np.ndarray) -> None:
 
 
 @njit(cache=True)
-def _resolve(parent: np.ndarray) -> None:
-    for i in range(parent.shape[0]):
+def _resolve(parent: np.ndarray, start: int, stop: int) -> None:
+    for i in range(start, stop):
         parent[i] = _find(parent, i)
 
 
@@ -203,7 +205,7 @@ class _Buckets:
 
 def _partition(
     positions: Any, n: int, block_rows: int, bounds: np.ndarray, linking_length: float,
-    box: float | None, buckets: _Buckets,
+    box: float | None, buckets: _Buckets, reporter: Any,
 ) -> None:
     """Sort every particle into its slab, and into neighbours as a ghost near a face."""
     n_slabs = bounds.shape[0] - 1
@@ -252,6 +254,7 @@ def _partition(
             if cuts[k + 1] > cuts[k]:
                 buckets.append(k, records[cuts[k] : cuts[k + 1]])
         buckets.flush()
+        reporter.update(rows.shape[0])
 
 
 def fof_slabs(
@@ -266,11 +269,14 @@ def fof_slabs(
     block_rows: int,
     manager: Any,
     member_bytes: int,
+    reporter: Any,
 ) -> SlabGroups:
     """Out-of-core friends-of-friends; arguments as :func:`analysis.halos.fof` (checked).
 
     ``member_bytes`` is the budget share for the member lists kept between passes
-    (16 bytes per particle); beyond it they are kept out of core.
+    (16 bytes per particle); beyond it they are kept out of core. ``reporter`` (an
+    :class:`ooc.progress.Progress`) counts each particle twice: once sorted into its
+    slab, once linked.
 
     Out of core, the per-slab particle records go to unlinked scratch files in the
     manager's swap directory (:meth:`ooc.MemoryManager.scratch_file`).
@@ -294,9 +300,9 @@ def fof_slabs(
         manager = ooc.get_manager()
     buckets = _Buckets(n_bounds, dtype, None if store.in_memory else manager)
     try:
-        _partition(positions, n, block_rows, bounds, absolute, box, buckets)
+        _partition(positions, n, block_rows, bounds, absolute, box, buckets, reporter)
         group_ids, n_groups = _link_slabs(buckets, bounds, absolute, box, min_members, store,
-                                          output_bounds)
+                                          output_bounds, reporter)
     finally:
         buckets.close()
 
@@ -311,7 +317,7 @@ def fof_slabs(
 
 def _link_slabs(
     buckets: _Buckets, bounds: np.ndarray, absolute: float, box: float | None,
-    min_members: int, store: _Store, output_bounds: np.ndarray,
+    min_members: int, store: _Store, output_bounds: np.ndarray, reporter: Any,
 ) -> tuple[Any, int]:
     """Link slab after slab, merge across faces; the per-particle numbers and group count."""
     n_bounds = bounds.shape[0] - 1
@@ -342,7 +348,8 @@ def _link_slabs(
             extent[1:] = box
             if single:
                 origin[0], extent[0], axes[0] = 0.0, box, True
-        roots = link_in_core(slab_pos, absolute, origin, extent, axes)
+        roots = link_in_core(slab_pos, absolute, origin, extent, axes,
+                             on_piece=_core_counter(int(slab_core.sum()), reporter))
         # Slabs are at least 2.5 linking lengths wide: ghosts come from the neighbours.
         owner = np.where(slab_pos[:, 0] < x0, k - 1, k + 1) % n_bounds
         del slab_pos
@@ -387,8 +394,11 @@ def _link_slabs(
             kept_label,
         )
         del ghost_particles, ghost_owners
-        _union_edges(parent, here, there)
-    _resolve(parent)
+        # In pieces, so that a signal acts between two calls (_fof_core.PIECE_ROWS).
+        for a, b in row_pieces(here.shape[0], _fof_core.PIECE_ROWS):
+            _union_edges(parent, here[a:b], there[a:b])
+    for a, b in row_pieces(parent.shape[0], _fof_core.PIECE_ROWS):
+        _resolve(parent, a, b)
     sizes = np.bincount(parent, weights=members, minlength=parent.shape[0]).astype(np.int64)
     firsts = np.full(parent.shape[0], np.iinfo(np.int64).max, dtype=np.int64)
     np.minimum.at(firsts, parent, first_members)
@@ -401,6 +411,23 @@ def _link_slabs(
     group_ids = store.output(int(output_bounds[-1]))
     _fill_output(group_ids, output_bounds, kept_index, kept_label, kept_cuts, final)
     return group_ids, n_groups
+
+
+def _core_counter(n_core: int, reporter: Any) -> Any:
+    """A ``link_in_core`` piece callback counting up to the slab's ``n_core`` particles.
+
+    The pieces also hold the ghosts, which other slabs count as their own: the count
+    stops at the slab's core particles, so that all slabs together count each once.
+    """
+    left = n_core
+
+    def count(particles: int) -> None:
+        nonlocal left
+        step = min(particles, left)
+        left -= step
+        reporter.update(step)
+
+    return count
 
 
 def _labels_in_owner_slabs(

@@ -9,6 +9,7 @@ across slab faces (:mod:`analysis._fof_slabs`).
 
 from __future__ import annotations
 
+import contextlib
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -38,6 +39,7 @@ from sphooc.analysis._halo_select import (
 )
 from sphooc.analysis.units import CodeUnits, FieldUnit, to_quantity
 from sphooc.errors import BadIndexError, InputError, UnknownNameError
+from sphooc.ooc.progress import Progress, as_progress
 
 __all__ = [
     "FoFCatalogue",
@@ -332,6 +334,7 @@ def fof(
     n_slabs: int | None = None,
     manager: Any = None,
     block_rows: int = _DEFAULT_BLOCK_ROWS,
+    progress: Any = None,
 ) -> FoFCatalogue:
     """Find friends-of-friends groups.
 
@@ -365,6 +368,10 @@ def fof(
         Budget for the out-of-core path; the process default when omitted.
     block_rows : int
         Rows read from the positions at a time when out of core.
+    progress : bool or ooc.progress.Progress, optional
+        Report the particles linked (and, by slabs, first those sorted into slabs) on
+        stderr (a tqdm bar on a terminal, else a line every 15 s:
+        :class:`ooc.progress.Progress`); quiet by default.
 
     Returns
     -------
@@ -411,28 +418,40 @@ def fof(
     with manager.share(*_SLAB_SHARE) as slab_share, \
             manager.share(*_MEMBER_SHARE) as member_share:
         n_slabs = _choose_slabs(n, n_slabs, slab_share.nbytes)
-        found = None
+        # Particles sorted into slabs, then linked (in memory: linked).
+        reporter, owned = as_progress(progress, total=n * (2 if n_slabs > 1 else 1),
+                                      desc="halos")
         if n_slabs > 1:
-            found = fof_slabs(
-                positions,
-                n,
-                linking_length,
-                relative,
-                min_members,
-                box_size if periodic else None,
-                masses_source,
-                n_slabs,
-                block_rows,
-                manager,
-                member_share.nbytes,
+            with reporter if owned else contextlib.nullcontext():
+                found = fof_slabs(
+                    positions,
+                    n,
+                    linking_length,
+                    relative,
+                    min_members,
+                    box_size if periodic else None,
+                    masses_source,
+                    n_slabs,
+                    block_rows,
+                    manager,
+                    member_share.nbytes,
+                    reporter,
+                )
+            return FoFCatalogue(
+                found.group_ids, found.lengths, found.masses, found.centres,
+                found.linking_length, min_members, box_size if periodic else None,
+                found.n_slabs, units=units,
             )
-    if found is not None:
-        return FoFCatalogue(
-            found.group_ids, found.lengths, found.masses, found.centres,
-            found.linking_length, min_members, box_size if periodic else None,
-            found.n_slabs, units=units,
-        )
+    with reporter if owned else contextlib.nullcontext():
+        return _fof_in_memory(positions, n, linking_length, relative, min_members,
+                              box_size if periodic else None, masses_source, units, reporter)
 
+
+def _fof_in_memory(positions: Any, n: int, linking_length: float, relative: bool,
+                   min_members: int, box_size: float | None, masses_source: Any,
+                   units: FoFUnits | None, reporter: Progress) -> FoFCatalogue:
+    """Friends-of-friends of positions read whole; arguments as :func:`fof` (checked)."""
+    periodic = box_size is not None
     data = np.asarray(positions[:] if not isinstance(positions, np.ndarray) else positions)
     data = np.ascontiguousarray(data, dtype=np.float64)
     if not np.all(np.isfinite(data)):
@@ -449,7 +468,8 @@ def fof(
         raise InputError(
             f"linking length {absolute:g} must be below half the box size {box_size:g}"
         )
-    roots = link_in_core(data, absolute, origin, extent, np.full(3, periodic))
+    roots = link_in_core(data, absolute, origin, extent, np.full(3, periodic),
+                         on_piece=reporter.update)
     sizes = np.bincount(roots, minlength=n)
     candidates = np.nonzero(sizes)[0]
     numbers = np.full(n, -1, dtype=np.int64)
@@ -458,11 +478,10 @@ def fof(
     del roots, numbers
     n_groups = int(group_ids.max()) + 1 if n else 0
     lengths, group_masses, centres = group_sums(
-        [(0, n, group_ids, data)], masses_source, n_groups, box_size if periodic else None
+        [(0, n, group_ids, data)], masses_source, n_groups, box_size
     )
     return FoFCatalogue(
-        group_ids, lengths, group_masses, centres, absolute, min_members,
-        box_size if periodic else None, 1, units,
+        group_ids, lengths, group_masses, centres, absolute, min_members, box_size, 1, units,
     )
 
 

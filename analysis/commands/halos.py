@@ -8,6 +8,7 @@ from pathlib import Path
 
 from sphooc.analysis.commands._common import (
     add_memory_option,
+    add_progress_option,
     add_snapshot_options,
     apply_memory_option,
     load_snapshot,
@@ -45,6 +46,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--species", default="dm", help="species to link (default dm)")
     add_snapshot_options(parser, temperature=False)
     add_memory_option(parser)
+    add_progress_option(parser)
     parser.set_defaults(func=run)
 
 
@@ -79,7 +81,8 @@ def run(args: argparse.Namespace) -> int:
     apply_memory_option(args)
     snapshot = load_snapshot(args)
     catalogue = fof(snapshot, args.linking_length, min_members=args.min_members,
-                    relative=not args.absolute, species=args.species)
+                    relative=not args.absolute, species=args.species,
+                    progress=not args.no_progress)
     catalogue.write(out)
     length = catalogue.quantity("linking_length", "kpc")
     print(f"{len(catalogue)} groups of >= {args.min_members} {args.species} particles "

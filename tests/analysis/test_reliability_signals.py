@@ -1,7 +1,8 @@
 """SIGTERM and Ctrl-C stop a command with one line, status 128 + signal, nothing left.
 
 Each run is a subprocess that signals itself at a known point (a hook on the first
-slab written, or on the first piece of the S-value kernel), never after a sleep.
+slab written, on the first piece of the S-value kernel, or on the first piece of the
+friends-of-friends linking), never after a sleep.
 """
 
 from __future__ import annotations
@@ -31,6 +32,22 @@ elif when == "piece":  # the first piece of the S-value kernel has run
         real_call(*args)
         os.kill(os.getpid(), signum)
     snsb.call_kernel = call
+elif when == "fof":  # the first piece of the friends-of-friends linking has run
+    from sphooc.analysis import _fof, _fof_core
+
+    _fof_core.PIECE_PARTICLES = 256
+    real_link = _fof.link_runs
+    pieces = []
+    def link(*args):
+        if pieces:
+            sys.stderr.write("a second piece ran\\n")
+        n_runs = len(args[2])
+        if (args[8] - args[7] if len(args) == 11 else n_runs) >= n_runs:
+            sys.stderr.write("one piece held every cell\\n")
+        real_link(*args)
+        pieces.append(1)
+        os.kill(os.getpid(), signum)
+    _fof.link_runs = link
 if os.environ.get("SPHOOC_TEST_CONSOLE"):  # the console entry point, as `sphooc` runs it
     from sphooc.analysis.cli import console_main
 
@@ -52,7 +69,7 @@ def _run(tmp_path, when, signame, *argv, console=False):
     env = {**os.environ, "TMPDIR": str(system_tmp)}
     if console:
         env["SPHOOC_TEST_CONSOLE"] = "1"
-    if argv and argv[0] in ("project", "grid"):
+    if argv and argv[0] in ("project", "grid", "halos"):
         argv = (*argv, "--no-progress")  # stderr holds the stop message alone
     done = subprocess.run([sys.executable, "-c", _RUN, when, signame, *map(str, argv)],
                           capture_output=True, text=True, env=env, timeout=300, check=False)
@@ -91,6 +108,25 @@ def test_ctrl_c_inside_the_s_value_kernel(snapshot, tmp_path):
     assert done.stderr.strip().splitlines() == [
         "sphooc project: stopped by Ctrl-C; no partial output was kept"]
     assert sorted(p.name for p in tmp_path.iterdir()) == ["S.hdf5"]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(("signame", "status", "memory"), [
+    ("SIGINT", 130, []),  # linked in memory
+    ("SIGTERM", 143, ["--memory-limit", "1MiB"]),  # by slabs, scratch in the swap dir
+])
+def test_signal_inside_the_fof_linking(snapshot, tmp_path, signame, status, memory):
+    swap = tmp_path / "swap"
+    swap.mkdir()
+    done = _run(tmp_path, "fof", signame, "halos", snapshot, *memory, "--swap-dir", swap,
+                "--out", tmp_path / "c.hdf5")
+    assert done.returncode == status, done.stderr
+    what = "SIGTERM" if signame == "SIGTERM" else "Ctrl-C"
+    # One line: no traceback, and no second piece of the kernel ran.
+    assert done.stderr.strip().splitlines() == [
+        f"sphooc halos: stopped by {what}; no partial output was kept"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["S.hdf5", "swap"]
+    assert list(swap.iterdir()) == []
 
 
 @pytest.mark.slow
