@@ -163,6 +163,25 @@ def _limit(parent, lo, hi):  # pragma: no cover - compiled
     return 1.0
 
 
+@numba.njit(cache=True)
+def _stencil_columns(m, width, periodic):  # pragma: no cover - compiled
+    # Lattice column of entry d of the stencil centred on column J, for every J: found
+    # once per call instead of a modulo (or two bounds tests) per entry per cell; -1
+    # outside a non-periodic lattice (the entry is then zero).
+    radius = width // 2
+    columns = np.empty((m, width), dtype=np.int64)
+    for big in range(m):
+        for d in range(width):
+            q = big + d - radius
+            if periodic:
+                columns[big, d] = q % m
+            elif q >= 0 and q < m:
+                columns[big, d] = q
+            else:
+                columns[big, d] = -1
+    return columns
+
+
 @numba.njit(parallel=True, cache=True, nogil=True)
 def prolong_2d(
     coarse, r0, wrap0, m0, periodic1, factor, origin0, origin1, lo0, hi0, wx, buf, b0, n1,
@@ -173,6 +192,7 @@ def prolong_2d(
     f = factor
     width = wx.shape[1]
     radius = width // 2
+    columns = _stencil_columns(m1, width, periodic1)
     for idx in prange(hi0 - lo0 + 1):
         big_i = lo0 + np.int64(idx)
         stencil = np.zeros((width, width))
@@ -188,13 +208,10 @@ def prolong_2d(
             nonzero = False
             for di in range(width):
                 for dj in range(width):
-                    jj = big_j + dj - radius
+                    jj = columns[big_j, dj]
                     v = 0.0
-                    if rr[di] >= 0:
-                        if periodic1:
-                            v = coarse[rr[di], jj % m1, 0]
-                        elif jj >= 0 and jj < m1:
-                            v = coarse[rr[di], jj, 0]
+                    if rr[di] >= 0 and jj >= 0:
+                        v = coarse[rr[di], jj, 0]
                     stencil[di, dj] = v
                     if v != 0.0:
                         nonzero = True
@@ -240,6 +257,8 @@ def prolong_3d(
     f = factor
     width = wx.shape[1]
     radius = width // 2
+    columns = _stencil_columns(m1, width, periodic12)
+    depths = _stencil_columns(m2, width, periodic12)
     for idx in prange(hi0 - lo0 + 1):
         big_i = lo0 + np.int64(idx)
         stencil = np.zeros((width, width, width))
@@ -257,15 +276,12 @@ def prolong_3d(
                 nonzero = False
                 for di in range(width):
                     for dj in range(width):
-                        jj = big_j + dj - radius
+                        jj = columns[big_j, dj]
                         for dk in range(width):
-                            kk = big_k + dk - radius
+                            kk = depths[big_k, dk]
                             v = 0.0
-                            if rr[di] >= 0:
-                                if periodic12:
-                                    v = coarse[rr[di], jj % m1, kk % m2]
-                                elif jj >= 0 and jj < m1 and kk >= 0 and kk < m2:
-                                    v = coarse[rr[di], jj, kk]
+                            if rr[di] >= 0 and jj >= 0 and kk >= 0:
+                                v = coarse[rr[di], jj, kk]
                             stencil[di, dj, dk] = v
                             if v != 0.0:
                                 nonzero = True
