@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import contextlib
 import contextvars
+import math
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 
@@ -143,10 +144,21 @@ def _accumulate(
     geometry: Geometry,
     slab: tuple[int, int],
     threads: int,
+    touched: tuple[int, int] | None = None,
 ) -> None:
-    """Run a compiled deposit band by band into thread-private scratch, then reduce."""
+    """Run a compiled deposit band by band into thread-private scratch, then reduce.
+
+    ``touched`` (rows ``[lo, hi)`` that the particles' supports reach) narrows each band
+    to those rows: the scratch zeroed and added up is then the particles' footprint,
+    not the whole band (a chunk of a space-filling-curve ordered snapshot covers a
+    small part of a big map).
+    """
     plane_shape = geometry.shape[1:]
     for band in _bands(geometry, slab, threads):
+        if touched is not None:
+            band = (max(band[0], touched[0]), min(band[1], touched[1]))
+            if band[0] >= band[1]:
+                continue
         rows = band[1] - band[0]
         scratch = np.zeros(threads * rows * int(np.prod(plane_shape)))
         run(scratch, band)
@@ -154,6 +166,38 @@ def _accumulate(
         target = out[band[0] - slab[0] : band[1] - slab[0]]
         for image in images:
             target += image
+
+
+def touched_rows(pos: np.ndarray, hsml: np.ndarray, geometry: Geometry) -> tuple[int, int]:
+    """Rows ``[lo, hi)`` of the grid (along its first axis) that the supports reach.
+
+    A margin of one row on either side covers the rounding of the kernels' cell
+    extents. Where a periodic support wraps around the grid, all rows.
+
+    Parameters
+    ----------
+    pos : numpy.ndarray, shape (N, 3)
+        Checked positions (length units), in the grid's frame.
+    hsml : numpy.ndarray, shape (N,)
+        Support radii as deposited (length units).
+    geometry : Geometry
+        The grid.
+
+    Returns
+    -------
+    (int, int)
+        ``0 <= lo <= hi <= n0``; ``lo == hi`` when there are no particles.
+    """
+    n0 = geometry.shape[0]
+    if pos.shape[0] == 0:
+        return 0, 0
+    coord = pos[:, geometry.axes[0]]
+    origin, cell = geometry.lower[0], geometry.cell[0]
+    lo = math.floor((float(np.min(coord - hsml)) - origin) / cell) - 1
+    hi = math.ceil((float(np.max(coord + hsml)) - origin) / cell) + 1
+    if geometry.periodic and (lo < 0 or hi > n0):
+        return 0, n0
+    return max(0, min(lo, n0)), max(0, min(hi, n0))
 
 
 def pieces(hsml: np.ndarray, geometry: Geometry, threads: int) -> list[tuple[int, int]]:
@@ -242,7 +286,7 @@ def _kernel_method(mode: int, broaden: bool) -> Method:
                 call_kernel(compiled, pos[a:b], hsml[a:b], amounts[a:b], _part(s_in, a, b),
                             None, scratch, params, band, mode, threads)
 
-        _accumulate(run, out, geometry, slab, threads)
+        _accumulate(run, out, geometry, slab, threads, touched_rows(pos, hsml, geometry))
 
     return method
 
