@@ -27,6 +27,7 @@ from sphooc.ooc.atomic import atomic_output
 from sphooc.sph.kernels import get_kernel, kernel_values, kernel_w
 
 __all__ = [
+    "PIECE_SHELL_INTEGRALS",
     "Profile",
     "circular_velocity",
     "density_profile",
@@ -35,6 +36,12 @@ __all__ = [
     "radial_distances",
     "radial_profile",
 ]
+
+#: Bound on the work of one call of the compiled kernel spread of a density profile, in
+#: kernel-mass integrals (particles times shell edges, about 0.1 s). Python handles
+#: signals (Ctrl-C, SIGTERM) only between two compiled calls, so the particles are
+#: spread in pieces of at most this much work.
+PIECE_SHELL_INTEGRALS: int = 1 << 17
 
 
 @dataclass(frozen=True, slots=True)
@@ -429,8 +436,15 @@ def density_profile(
         index = get_kernel(kernel).index
         nodes, node_weights = np.polynomial.legendre.leggauss(24)
         shell_mass = np.zeros(n_bins)
-        _spread_masses(index, _moment_table(kernel), r, h, np.ascontiguousarray(mass_values),
-                       edges, nodes, node_weights, shell_mass)
+        moments = _moment_table(kernel)
+        mass_values = np.ascontiguousarray(mass_values)
+        # In pieces of bounded work, so that a signal acts between two calls; the shells
+        # add the particles in the same order as one call would.
+        step = max(1, PIECE_SHELL_INTEGRALS // (n_bins + 1))
+        for a in range(0, r.shape[0], step):
+            b = a + step
+            _spread_masses(index, moments, r[a:b], h[a:b], mass_values[a:b], edges, nodes,
+                           node_weights, shell_mass)
     else:
         shell_mass = np.histogram(r, bins=edges, weights=mass_values)[0]
     counts = np.histogram(r, bins=edges)[0].astype(np.int64)
