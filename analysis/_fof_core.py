@@ -22,13 +22,13 @@ __all__ = [
 ]
 
 #: Bound on the particles of one call of the linking kernel (:func:`_fof.link_runs`),
-#: about 0.1-0.3 s on a loaded core. Python handles signals (Ctrl-C, SIGTERM) only
+#: about 0.05 s of CPU time. Python handles signals (Ctrl-C, SIGTERM) only
 #: between two compiled calls (:mod:`sphooc.analysis._signals`), so the cells are linked
 #: in pieces of at most this many particles (a cell is never split).
-PIECE_PARTICLES: int = 1 << 16
+PIECE_PARTICLES: int = 1 << 14
 #: The same bound for the passes that do a few operations per particle (cell keys,
 #: roots, centres of mass): rows per call.
-PIECE_ROWS: int = 1 << 20
+PIECE_ROWS: int = 1 << 19
 
 # Cells a little smaller than b / sqrt(3): any two particles sharing one are friends.
 _CELL_FRACTION = (1.0 - 1e-9) / np.sqrt(3.0)
