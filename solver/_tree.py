@@ -29,7 +29,7 @@ ACTION_FILL_UNSORTED = 3
 _STACK = 128
 # Queries walked together (consecutive in visit order), and the most leaves collected
 # for such a block before its queries fall back to walking the tree one by one.
-_BLOCK = 16
+BLOCK = 16
 _MAX_LEAVES = 2048
 
 
@@ -189,9 +189,10 @@ def walk_tree(
     kernel : int
         Kernel number (:attr:`sphooc.sph.kernels.Kernel.index`) of the 3D kernel ``w``
         (only used by ``ACTION_DENSITY``).
-    visit : (m,) int64
-        Order in which the queries are walked (a permutation of ``range(m)``); queries
-        close in space walked together share cached tree nodes.
+    visit : (k,) int64
+        The queries to walk, in this order (a permutation of ``range(m)``, or a
+        consecutive part of one: the caller walks it in pieces); queries close in space
+        walked together share cached tree nodes.
     query_positions : (m, 3) float64
     query_radii : (m,) float64
         Search radius per query (length units of the positions).
@@ -231,17 +232,17 @@ def walk_tree(
     result : (m,) float64
         Output of ``ACTION_COUNT`` and ``ACTION_DENSITY``.
     """
-    nquery = query_positions.shape[0]
+    nquery = visit.shape[0]
     first_leaf = (1 << depth) - 1
     fill = action in (ACTION_FILL, ACTION_FILL_UNSORTED)
     half_box = 0.5 * box - slack
     inverse_box = 1.0 / box
-    nblocks = (nquery + _BLOCK - 1) // _BLOCK
+    nblocks = (nquery + BLOCK - 1) // BLOCK
     for block in numba.prange(nblocks):
         stack = np.empty(_STACK, dtype=np.int64)
         leaves = np.empty(_MAX_LEAVES, dtype=np.int64)
-        first = block * _BLOCK
-        last = min(nquery, first + _BLOCK)
+        first = block * BLOCK
+        last = min(nquery, first + BLOCK)
         # One walk per block of consecutive queries collects the leaves that any of
         # their spheres may reach; each query then only tests those leaves' boxes.
         block_low = np.full(3, np.inf)

@@ -30,7 +30,12 @@ from sphooc.solver.conductivity import conduction_tensors
 from sphooc.solver.neighbours import neighbour_lists
 from sphooc.sph.kernels import get_kernel
 
-__all__ = ["ConductionOperator", "conduction_operator"]
+__all__ = ["PIECE_PAIRS", "ConductionOperator", "conduction_operator"]
+
+#: Bound on the neighbour pairs of one call of a compiled pair kernel (0.05-0.2 s on a
+#: loaded core). Python handles signals (Ctrl-C, SIGTERM) only between two compiled
+#: calls, so every product and pass over the pairs runs in pieces of whole rows.
+PIECE_PAIRS: int = 1 << 21
 
 
 class ConductionOperator(LinearOperator):
@@ -88,18 +93,26 @@ class ConductionOperator(LinearOperator):
             yield 0, int(self.indices.size), self.indices
 
     def _each_block(self, run: Any) -> None:
-        # Calls run(block, start, row_first, row_stop) for every non-empty index block.
+        # Calls run(part, start, row_first, row_stop) for every non-empty index block, in
+        # pieces of whole rows of at most PIECE_PAIRS pairs (a longer row is a piece of its
+        # own), so that a signal acts between two calls. Each row's part of a block is
+        # summed in one call, as without pieces: the results do not depend on them.
+        offsets = self.offsets
         for start, stop, block in self.blocks():
             if stop <= start:
                 continue
-            row_first = int(np.searchsorted(self.offsets, start, side="right")) - 1
-            row_stop = int(np.searchsorted(self.offsets, stop, side="left"))
-            run(
-                np.ascontiguousarray(block, dtype=np.int64),
-                start,
-                max(row_first, 0),
-                min(row_stop, self.shape[0]),
-            )
+            row_first = max(int(np.searchsorted(offsets, start, side="right")) - 1, 0)
+            row_stop = min(int(np.searchsorted(offsets, stop, side="left")), self.shape[0])
+            block = np.ascontiguousarray(block, dtype=np.int64)
+            row = row_first
+            while row < row_stop:
+                limit = max(int(offsets[row]), start) + PIECE_PAIRS
+                end = int(np.searchsorted(offsets, limit, side="right")) - 1
+                end = min(max(end, row + 1), row_stop)
+                lo = max(int(offsets[row]), start)
+                hi = min(int(offsets[end]), stop)
+                run(block[lo - start : hi - start], lo, row, end)
+                row = end
 
     def _pair_sums(
         self, action: int, x: np.ndarray, coefficients: np.ndarray | None = None

@@ -25,7 +25,12 @@ from sphooc.solver import _cells, _tree
 from sphooc.solver._checks import check_box_size, check_positions, check_radii
 from sphooc.sph.kernels import get_kernel
 
-__all__ = ["KDTree", "check_box_size", "neighbour_lists", "neighbour_lists_ooc"]
+__all__ = ["PIECE_QUERIES", "KDTree", "check_box_size", "neighbour_lists", "neighbour_lists_ooc"]
+
+#: Bound on the queries of one call of the compiled tree walk, a multiple of its block of
+#: queries (0.05-0.2 s on a loaded core). Python handles signals (Ctrl-C, SIGTERM) only
+#: between two compiled calls, so every walk (counts, lists, densities) runs in pieces.
+PIECE_QUERIES: int = 1 << 14
 
 # Particles per tree leaf: small enough that a leaf's box hugs its particles, large
 # enough that the walk spends its time on distance tests rather than on nodes.
@@ -210,35 +215,25 @@ class KDTree:
             visit = self.order
         else:
             visit = np.arange(nquery, dtype=np.int64)
-        _tree.walk_tree(
-            action,
-            get_kernel(kernel).index,
-            visit,
-            points,
-            radii,
-            reach,
-            self.sorted_positions,
-            (
-                np.ascontiguousarray(particle_radii[self.order], dtype=np.float64)
-                if particle_radii is not None
-                else np.zeros(1)
-            ),
-            sorted_masses,
-            self.order,
-            self.rank,
-            self.node_start,
-            self.node_stop,
-            self.node_low,
-            self.node_high,
-            self.depth,
-            self.box,
-            self.periodic,
-            self.slack,
-            exclude,
-            offsets if offsets is not None else np.zeros(nquery + 1, dtype=np.int64),
-            indices if indices is not None else np.zeros(1, dtype=np.int64),
-            result,
+        sorted_radii = (
+            np.ascontiguousarray(particle_radii[self.order], dtype=np.float64)
+            if particle_radii is not None
+            else np.zeros(1)
         )
+        offsets = offsets if offsets is not None else np.zeros(nquery + 1, dtype=np.int64)
+        indices = indices if indices is not None else np.zeros(1, dtype=np.int64)
+        kernel_index = get_kernel(kernel).index
+        # In pieces of whole walk blocks (the same blocks as one call), so that a signal
+        # acts between two calls; every query's result is its own.
+        step = max(1, PIECE_QUERIES // _tree.BLOCK) * _tree.BLOCK
+        for start in range(0, nquery, step):
+            _tree.walk_tree(
+                action, kernel_index, visit[start : start + step], points, radii,
+                reach, self.sorted_positions, sorted_radii, sorted_masses, self.order,
+                self.rank, self.node_start, self.node_stop, self.node_low, self.node_high,
+                self.depth, self.box, self.periodic, self.slack, exclude, offsets, indices,
+                result,
+            )
         return result
 
     def count(
