@@ -3,6 +3,11 @@
 Usage::
 
     python bench/interrupt_latency.py SNAPSHOT [--after 4] [--repeat 3] [--only NAME]
+    python bench/interrupt_latency.py --make-fof-snapshot FILE N
+
+For ``halos`` on a snapshot large enough that its linking takes many seconds, make one
+with ``--make-fof-snapshot FILE N`` (N dark-matter particles in NFW clumps,
+:func:`sphooc.analysis.synthetic.clumpy_snapshot`) and pass it as ``SNAPSHOT``.
 
 Each long command runs on a copy of ``SNAPSHOT`` in a temporary directory; SIGINT is sent
 once the process has used ``--after`` seconds of CPU time (so it is inside its compiled
@@ -34,6 +39,9 @@ COMMANDS = {
     "grid 256^3 (snsb)": ["grid", "{S}", "--resolution", "256", "--memory-limit", "32MiB",
                           "--out", "g.zarr"],
     "halos (FoF)": ["halos", "{S}", "--memory-limit", "1MiB", "--out", "c.hdf5"],
+    "halos (FoF) in memory": ["halos", "{S}", "--out", "c.hdf5"],
+    "halos (FoF) by slabs, 64 MiB": ["halos", "{S}", "--memory-limit", "64MiB", "--out",
+                                     "c.hdf5"],
     "power 256^3, 16 MiB": ["power", "{S}", "--resolution", "256", "--memory-limit", "16MiB",
                             "--out", "pw.csv"],
 }
@@ -69,14 +77,29 @@ def measure(argv: list[str], cwd: Path, after: float) -> tuple[float, float, str
     return to_message, ended - sent, last, process.returncode
 
 
+def make_fof_snapshot(path: Path, n_dm: int) -> None:
+    """Write a Gadget-4 snapshot of ``n_dm`` clustered dark-matter particles (and 20000 gas)."""
+    from sphooc.analysis.synthetic import clumpy_snapshot, write_with_sph_estimates
+
+    write_with_sph_estimates(path, clumpy_snapshot(n_gas=20_000, n_dm=n_dm, seed=7))
+
+
 def main() -> None:
     """Run every command ``--repeat`` times and print the table."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("snapshot", type=Path)
+    parser.add_argument("snapshot", type=Path, nargs="?")
     parser.add_argument("--after", type=float, default=4.0)
     parser.add_argument("--repeat", type=int, default=3)
     parser.add_argument("--only", default=None, help="run the commands whose name has this")
+    parser.add_argument("--make-fof-snapshot", nargs=2, metavar=("FILE", "N"), default=None,
+                        help="write a snapshot of N clustered dark-matter particles and stop")
     options = parser.parse_args()
+    if options.make_fof_snapshot:
+        make_fof_snapshot(Path(options.make_fof_snapshot[0]),
+                          int(float(options.make_fof_snapshot[1])))
+        return
+    if options.snapshot is None:
+        parser.error("SNAPSHOT is required")
     work = Path(tempfile.mkdtemp(prefix="sphooc-interrupt-"))
     try:
         snapshot = work / "S.hdf5"
