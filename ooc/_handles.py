@@ -135,6 +135,24 @@ class ManagedPtr:
         if b is not None:
             self._m.free_block(b)
 
+    def take(self) -> np.ndarray:
+        """Free the block and hand its content over as a numpy array, without a copy.
+
+        The block is loaded if it is in swap; its buffer then leaves the manager (it no
+        longer counts in the budget, and is never reused for another block). Use it to
+        turn a finished result into a plain array without holding it twice.
+
+        Returns
+        -------
+        numpy.ndarray
+            Shape :attr:`shape`, writable, C-contiguous.
+        """
+        with AdhereTo(self) as a:
+            content = a
+        # The reference held here keeps the manager from pooling the buffer for reuse.
+        self.free()
+        return content
+
     def __del__(self) -> None:
         # No lock here: a collection may run while this thread holds the manager lock.
         b = getattr(self, "_b", None)

@@ -324,6 +324,28 @@ class ManagedArray:
             out[start:stop] = a
         return out
 
+    def take(self) -> np.ndarray:
+        """The whole array as one numpy array, freeing the blocks (only what fits in RAM).
+
+        A single block hands its buffer over without a copy (:meth:`ManagedPtr.take`);
+        several are copied into a new array one at a time, each freed once copied, so
+        the array is never held twice. The managed array is empty afterwards.
+
+        Returns
+        -------
+        numpy.ndarray
+            Shape :attr:`shape`, writable, C-contiguous.
+        """
+        if len(self._blocks) == 1:
+            return self._blocks[0].take()
+        out = np.empty(self.shape, self.dtype)
+        for i, p in enumerate(self._blocks):
+            start, stop = self.block_bounds(i)
+            with AdhereTo(p, const=True) as a:
+                out[start:stop] = a
+            p.free()
+        return out
+
     def sum(self) -> Any:
         """Sum of all elements, block by block (one block in memory at a time).
 

@@ -164,6 +164,33 @@ def test_free_releases_everything(manager):
     assert s["blocks"] == 0 and s["resident_bytes"] == 0 and s["swapped_bytes"] == 0
 
 
+def test_take_hands_one_block_over_without_a_copy(make_manager):
+    m = make_manager(1 << 20)
+    x = np.random.default_rng(1).normal(size=(300, 200))  # 480 KiB: one pooled buffer
+    a = ooc.ManagedArray.from_numpy(x, block_rows=300, manager=m)
+    with ooc.adhere_to(a.block(0), const=True) as view:
+        address = view.__array_interface__["data"][0]
+    taken = a.take()
+    assert taken.__array_interface__["data"][0] == address  # the block's own buffer
+    np.testing.assert_array_equal(taken, x)
+    assert taken.flags.writeable and taken.flags.c_contiguous
+    s = m.stats()
+    # It left the manager: neither in use nor kept for reuse by the next block.
+    assert s["blocks"] == 0 and s["resident_bytes"] == 0 and s["pooled_bytes"] == 0
+    b = ooc.ManagedArray((300, 200), np.float64, block_rows=300, fill=7.0, manager=m)
+    with ooc.adhere_to(b.block(0)) as other:
+        other[...] = -1.0
+    np.testing.assert_array_equal(taken, x)
+
+
+def test_take_copies_several_blocks_through_swap(manager):
+    x = np.random.default_rng(2).normal(size=(20_000, 4))  # 10x the budget
+    a = ooc.ManagedArray.from_numpy(x, block_bytes="8KiB", manager=manager)
+    np.testing.assert_array_equal(a.take(), x)
+    s = manager.stats()
+    assert s["blocks"] == 0 and s["resident_bytes"] == 0 and s["swapped_bytes"] == 0
+
+
 # -- sources -------------------------------------------------------------------------------
 def _sources(tmp_path, x):
     f = h5py.File(tmp_path / "a.h5", "w", driver="core", backing_store=False)
