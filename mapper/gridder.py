@@ -385,21 +385,34 @@ class Gridder:
         lattice = self._plan.lattice(level)
         c0, c1, slab_wrap = self._plan.coarse_rows(lattice, slab)
         if wrap and not slab_wrap:
-            # The whole periodic lattice is held: the slab's rows may wrap around it.
+            # The whole periodic lattice is held: the slab's rows may wrap around it
+            # (at most two runs of rows).
             m0 = r1
-            index = np.arange(c0, c1) % m0
-            parts = [field[int(i) : int(i) + 1] for i in index]
+            parts = []
+            start = c0
+            while start < c1:
+                local = start % m0
+                stop = min(c1, start + (m0 - local))
+                parts.append(field[local : local + stop - start])
+                start = stop
             return np.concatenate(parts, axis=0), (c0, c1, False)
         return field[c0 - r0 : c1 - r0], (c0, c1, slab_wrap)
 
     def _finish_levels(self) -> None:
-        # Carry every coarse level down into the slabs (once, at the end).
+        # Carry every coarse level down into the slabs (once, at the end), band by band:
+        # the prolongation's buffer and the corrections' copies of it (outside the
+        # manager) are a few bands, not a slab, which is the whole grid in core. Every
+        # fine cell gets the same values whatever the bands (the stencils are local).
+        row_bytes = 8 * math.prod(self.shape[1:])
+        band = max(1, int(_SLAB_FRACTION * self._manager.limit // row_bytes))
         for s in range(self.layout.n_slabs):
             i0, i1 = self.layout.bounds(s)
-            rows = (self.rows[0] + i0, self.rows[0] + i1)
-            coarse = {lev: self._coarse_rows_of(lev, rows) for lev in self._coarse}
             with ooc.adhere_to(self._slabs[s]) as out:
-                self._plan.finish(out, rows, coarse)
+                for b0 in range(i0, i1, band):
+                    b1 = min(i1, b0 + band)
+                    rows = (self.rows[0] + b0, self.rows[0] + b1)
+                    coarse = {lev: self._coarse_rows_of(lev, rows) for lev in self._coarse}
+                    self._plan.finish(out[b0 - i0 : b1 - i0], rows, coarse)
         for field, _ in self._coarse.values():
             field.free()
         self._coarse = {}

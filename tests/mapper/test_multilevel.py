@@ -7,7 +7,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from sphooc import mapper
+from sphooc import mapper, ooc
 from sphooc.errors import InputError
 from sphooc.mapper import multilevel
 from sphooc.mapper._prolong import child_weights, prolong_2d
@@ -182,6 +182,32 @@ def test_gridder_equals_the_in_core_map(slab_rows):
     result = mapper.project_chunks(chunks, box=BOX, shape=128, periodic=True,
                                    slab_rows=slab_rows).to_numpy()
     np.testing.assert_allclose(result, expected, rtol=1e-12, atol=1e-12 * expected.max())
+
+
+@pytest.mark.parametrize(("shape", "periodic"), [(128, True), (96, False), ((32, 32, 24), True),
+                                                 ((32, 28, 24), False)])
+def test_gridder_finish_in_bands_changes_no_bit(monkeypatch, shape, periodic):
+    # A grid held whole carries its coarse levels down band by band; bands of a few
+    # rows give every cell the very bits that one band of the whole grid gives.
+    from sphooc.mapper import gridder as gridder_module
+
+    cells = shape if isinstance(shape, int) else shape[0]
+    pos, hsml, mass = _clumpy(8, 300, cells, 30.0, inside=not periodic)
+    ndim = 2 if isinstance(shape, int) else 3
+    target = (mapper.Target.projection(BOX, shape, periodic=periodic) if ndim == 2
+              else mapper.Target.grid(BOX, shape, periodic=periodic))
+
+    def finished() -> np.ndarray:
+        with mapper.Gridder(target=target, tolerance=0.1) as gridder:
+            gridder.add(pos, hsml, mass)
+            assert gridder.in_core and gridder._coarse  # one block, coarse levels used
+            return gridder.result().to_numpy()
+
+    whole = finished()
+    row_bytes = 8 * int(np.prod(target.shape[1:]))
+    limit = ooc.get_manager().limit
+    monkeypatch.setattr(gridder_module, "_SLAB_FRACTION", 5 * row_bytes / limit)  # 5 rows
+    assert np.array_equal(finished(), whole)
 
 
 def test_gridder_rows_partition_equals_the_in_core_map():
