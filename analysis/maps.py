@@ -509,9 +509,9 @@ def _mapped(
     unit = _display_unit(field_name, code_unit, ndim)
     factor = float(code_unit.to_value(unit))
     if values.n_blocks == 1:
-        # The grid fitted the budget (the gridder kept it as one block).
-        grid_values = values.to_numpy()
-        values.free()
+        # The grid fitted the budget (the gridder kept it as one block): its buffer
+        # leaves the manager as it is, so the map is never held twice.
+        grid_values = values.take()
         grid_values *= factor  # in place: no second copy of a large map
         values = u.Quantity(grid_values, unit, copy=False)
     else:

@@ -157,5 +157,6 @@ def write_map(map_: Any, path: str | Path, **figure: Any) -> Path:
         _write_fits(map_, path)
     else:
         with atomic_output(path) as temporary:
-            np.save(temporary, map_.to_numpy())
+            # The map's own array (to_numpy would copy it first).
+            np.save(temporary, map_.values.value)
     return path
