@@ -502,7 +502,15 @@ def write_grid(
             writer.store(source)
         else:
             for start, stop, slab in _iter_slabs(source):
-                writer.write(start, stop, slab)
+                # One row of zarr chunks at a time: zarr encodes every chunk of a write
+                # at once, each with copies of its own, so a slab of many chunk rows
+                # (a grid held whole is one) would take about twice its size again.
+                step = writer.chunks[0]
+                cut = start
+                while cut < stop:
+                    end = min(stop, (cut // step + 1) * step)
+                    writer.write(cut, end, slab[cut - start : end - start])
+                    cut = end
     return Path(path)
 
 
