@@ -24,7 +24,7 @@ from numba import njit
 
 from sphooc.errors import InputError
 from sphooc.ooc.atomic import atomic_output
-from sphooc.sph.kernels import get_kernel, kernel_values, kernel_w
+from sphooc.sph.kernels import get_kernel, kernel_values, kernel_w_call
 
 __all__ = [
     "PIECE_SHELL_INTEGRALS",
@@ -315,8 +315,8 @@ def _moment(kernel: int, table: np.ndarray, q: float) -> float:
     h = 1.0 / n
     q0 = i * h
     q1 = q0 + h
-    d0 = kernel_w(kernel, 3, q0) * q0 * h
-    d1 = kernel_w(kernel, 3, q1) * q1 * h
+    d0 = kernel_w_call(kernel, 3, q0) * q0 * h
+    d1 = kernel_w_call(kernel, 3, q1) * q1 * h
     t2 = t * t
     t3 = t2 * t
     return ((2.0 * t3 - 3.0 * t2 + 1.0) * table[i] + (t3 - 2.0 * t2 + t) * d0
@@ -353,7 +353,8 @@ def _kernel_mass_inside(kernel: int, moments: np.ndarray, radius: float, d: floa
         for k in range(nodes.shape[0]):
             r = mid + half * nodes[k]
             if d < 1e-12 * h:
-                part += node_weights[k] * 4.0 * np.pi * r * r * kernel_w(kernel, 3, r / h) / h**3
+                w = kernel_w_call(kernel, 3, r / h)
+                part += node_weights[k] * 4.0 * np.pi * r * r * w / h**3
             else:
                 a = abs(r - d) / h
                 b = min((r + d) / h, 1.0)

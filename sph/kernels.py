@@ -39,10 +39,12 @@ __all__ = [
     "Kernel",
     "get_kernel",
     "kernel_dw",
+    "kernel_dw_call",
     "kernel_shape",
     "kernel_shape_dq",
     "kernel_values",
     "kernel_w",
+    "kernel_w_call",
     "per_kernel",
 ]
 
@@ -290,6 +292,35 @@ def kernel_dw(index: int, ndim: int, q: float) -> float:
     return _NORMS[index, ndim - 1] * kernel_shape_dq(index, ndim, q)
 
 
+# Each call site of kernel_w / kernel_dw with a run-time kernel number inlines (and
+# compiles) every kernel's branches: right in the hot per-pair loops of the solver, where
+# the call would cost time, but seconds of compilation for nothing elsewhere. These
+# twins are plain calls, compiled once per signature; the arithmetic is the same (none of
+# their callers uses fastmath), so are the results.
+@numba.njit(cache=True)
+def kernel_w_call(index: int, ndim: int, q: float) -> float:
+    """:func:`kernel_w` as a plain call, not inlined (for code off the hot path).
+
+    Parameters
+    ----------
+    index, ndim, q :
+        As for :func:`kernel_w`.
+    """
+    return kernel_w(index, ndim, q)
+
+
+@numba.njit(cache=True)
+def kernel_dw_call(index: int, ndim: int, q: float) -> float:
+    """:func:`kernel_dw` as a plain call, not inlined (for code off the hot path).
+
+    Parameters
+    ----------
+    index, ndim, q :
+        As for :func:`kernel_w`.
+    """
+    return kernel_dw(index, ndim, q)
+
+
 @dataclass(frozen=True, slots=True)
 class Kernel:
     """One SPH kernel: its number for compiled code and its normalisation constants.
@@ -406,7 +437,10 @@ def per_kernel(factory: Callable[[Kernel], _Compiled]) -> Callable[[str], _Compi
 @numba.njit(cache=True)
 def _evaluate(index: int, ndim: int, derivative: bool, q: np.ndarray, out: np.ndarray) -> None:
     for i in range(q.size):
-        out[i] = kernel_dw(index, ndim, q[i]) if derivative else kernel_w(index, ndim, q[i])
+        if derivative:
+            out[i] = kernel_dw_call(index, ndim, q[i])
+        else:
+            out[i] = kernel_w_call(index, ndim, q[i])
 
 
 def kernel_values(
