@@ -84,3 +84,43 @@ def test_peak_memory_of_each_command(snapshot, compiled, baseline, tmp_path, com
         f"{name}: peak {peak >> 20} MiB, baseline {baseline >> 20} MiB, "
         f"budget {BUDGET >> 20} MiB"
     )
+
+
+# Maps and grids held whole, in one block, under a 64 MiB budget: a 2048^2 map and a
+# 160^3 grid (32 and 31 MiB). The multi-level finish, the map handed to the caller and
+# the file written from it must not add full-size copies of them outside the budget.
+WHOLE_BUDGET = 64 << 20
+WHOLE = [
+    ["project", "--resolution", "2048", "--levels", "1", "--out", "{T}/p.npy"],
+    ["project", "--resolution", "2048", "--levels", "auto", "--out", "{T}/p.npy"],
+    ["grid", "--resolution", "160", "--out", "{T}/g.zarr"],
+]
+WHOLE_IDS = ["project-2048-levels-1", "project-2048-levels-auto", "grid-160-zarr"]
+# Warm-up runs small enough to be quick and large enough that coarse levels are used
+# (their kernels must be in numba's cache too).
+WHOLE_WARM = {"project": "512", "grid": "160"}
+
+
+@pytest.fixture(scope="module")
+def compiled_whole(snapshot, tmp_path_factory):
+    """The kernels of the whole-grid runs (single level and coarse levels) in the cache."""
+    work = tmp_path_factory.mktemp("warm-whole")
+    for name, *options in WHOLE:
+        options = [o.format(T=work) for o in options]
+        options[options.index("--resolution") + 1] = WHOLE_WARM[name]
+        _peak(name, snapshot, *options, "--memory-limit", str(WHOLE_BUDGET))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("command", WHOLE, ids=WHOLE_IDS)
+def test_peak_memory_of_a_map_held_whole(snapshot, compiled_whole, baseline, tmp_path,
+                                         command):
+    name, *options = command
+    options = [o.format(T=tmp_path) for o in options]
+    peak = _peak(name, snapshot, *options, "--memory-limit", str(WHOLE_BUDGET))
+    print(f"{' '.join(command[:5])}: peak {peak / 2**20:.1f} MiB, "
+          f"baseline {baseline / 2**20:.1f} MiB")
+    assert peak <= WHOLE_BUDGET + baseline + SLACK, (
+        f"{name}: peak {peak >> 20} MiB, baseline {baseline >> 20} MiB, "
+        f"budget {WHOLE_BUDGET >> 20} MiB"
+    )
