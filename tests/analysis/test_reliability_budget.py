@@ -118,7 +118,8 @@ def test_peak_memory_of_a_map_held_whole(snapshot, compiled_whole, baseline, tmp
     name, *options = command
     options = [o.format(T=tmp_path) for o in options]
     peak = _peak(name, snapshot, *options, "--memory-limit", str(WHOLE_BUDGET))
-    print(f"{' '.join(command[:5])}: peak {peak / 2**20:.1f} MiB, "
+    shown = " ".join(o for o in command if o != "--out" and not o.startswith("{T}"))
+    print(f"{shown}: peak {peak / 2**20:.1f} MiB, "
           f"baseline {baseline / 2**20:.1f} MiB")
     assert peak <= WHOLE_BUDGET + baseline + SLACK, (
         f"{name}: peak {peak >> 20} MiB, baseline {baseline >> 20} MiB, "
