@@ -10,24 +10,12 @@ of a wrapper process. The interpreter baseline is the same command at resolution
 from __future__ import annotations
 
 import argparse
-import subprocess
 import sys
 import tempfile
 from pathlib import Path
 
-_WRAPPER = (
-    "import resource, subprocess, sys; "
-    "done = subprocess.run([sys.executable, '-m', 'sphooc', *sys.argv[1:]], "
-    "capture_output=True); assert done.returncode == 0, done.stderr; "
-    "print(resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss)"
-)
-
-
-def peak_mib(arguments: list[str]) -> float:
-    """Peak RSS of one ``python -m sphooc`` run, MiB."""
-    done = subprocess.run([sys.executable, "-c", _WRAPPER, *arguments], capture_output=True,
-                          text=True, check=True)
-    return int(done.stdout.split()[-1]) / 1024
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from command_peak import peak_mib
 
 
 def main() -> None:
