@@ -23,7 +23,10 @@ from numba import prange
 from sphooc.mapper.kernels2d import TABLE_SIZE, projected_kernel_table
 from sphooc.sph.kernels import Kernel, per_kernel
 
-__all__ = ["MODE_SNSB", "MODE_SPH", "S_MIN", "call_kernel", "cell_extent", "deposit_kernel_2d"]
+__all__ = [
+    "MODE_SNSB", "MODE_SPH", "S_MIN", "add_line", "call_kernel", "cell_extent",
+    "deposit_kernel_2d", "line_chord",
+]
 
 #: Classical SPH binning (eq. VI-12): kernel values at cell centres, no S-normalisation.
 MODE_SPH = 0
@@ -56,6 +59,44 @@ def cell_extent(centre: float, half: float, n: int, periodic: bool) -> tuple[int
         lo = max(lo, 0)
         hi = min(hi, n - 1)
     return lo, hi
+
+
+@numba.njit(cache=True, inline="always")
+def line_chord(first, cells, line, q2, centre, half, n, periodic):  # pragma: no cover - compiled
+    """Record the cells of a line of the support in ``first[line]`` and ``cells[line]``.
+
+    The line lies at squared distance ``q2`` (in units of H^2) from the particle; its
+    cells are those whose centres lie within the chord ``sqrt(1 - q2) * half`` of
+    ``centre`` (:func:`cell_extent`). Returns how many there are (0 off the support).
+    """
+    first[line] = 0
+    cells[line] = 0
+    if q2 >= 1.0:
+        return 0
+    lo, hi = cell_extent(centre, math.sqrt(1.0 - q2) * half, n, periodic)
+    count = max(hi - lo + 1, 0)
+    first[line] = lo
+    cells[line] = count
+    return count
+
+
+@numba.njit(cache=True, inline="always")
+def add_line(scratch, line, n, periodic, lo, cells, weights, first, coef):  # pragma: no cover
+    """``scratch[line + k] += coef * weights[first + k - lo]`` for the cells ``k`` of a line.
+
+    The line's ``cells`` cells start at the unwrapped index ``lo`` of a line of ``n``
+    cells at flat index ``line``; periodic indices wrap, in runs contiguous after wrapping.
+    """
+    k = lo
+    while k < lo + cells:
+        kk0 = k % n if periodic else k
+        run = min(lo + cells - k, n - kk0)
+        start = np.uint64(line + kk0)
+        src = np.uint64(first + k - lo)
+        for m in range(run):
+            um = np.uint64(m)
+            scratch[start + um] += coef * weights[src + um]
+        k += run
 
 
 def _make(kernel: Kernel) -> Callable[..., None]:
@@ -139,14 +180,8 @@ def _make(kernel: Kernel) -> Callable[..., None]:
                             du = (ilo + a + 0.5 - px) * inv_hx
                             cu = du * du
                             row_u[ua] = cu * scale
-                            row_first[ua] = 0
-                            row_cells[ua] = 0
-                            if cu < 1.0:
-                                jlo, jhi = cell_extent(py, math.sqrt(1.0 - cu) * hy, ny,
-                                                       periodic)
-                                row_first[ua] = jlo
-                                row_cells[ua] = max(jhi - jlo + 1, 0)
-                                count += max(jhi - jlo + 1, 0)
+                            count += line_chord(row_first, row_cells, ua, cu, py, hy, ny,
+                                                periodic)
                         buffered = count <= BUFFER
                     if buffered:
                         for b in range(max(n_columns, 0)):
@@ -217,19 +252,8 @@ def _make(kernel: Kernel) -> Callable[..., None]:
                             r = i % nx if periodic else i
                             if cells == 0 or r < row_lo or r >= row_hi:
                                 continue
-                            row = base + (r - row_lo) * ny
-                            jlo = row_first[ua]
-                            j = jlo
-                            while j < jlo + cells:
-                                # A run of columns that is contiguous after wrapping.
-                                jj0 = j % ny if periodic else j
-                                run = min(jlo + cells - j, ny - jj0)
-                                start = np.uint64(row + jj0)
-                                src = np.uint64(first + j - jlo)
-                                for m in range(run):
-                                    um = np.uint64(m)
-                                    scratch[start + um] += coef * weights[src + um]
-                                j += run
+                            add_line(scratch, base + (r - row_lo) * ny, ny, periodic,
+                                     row_first[ua], cells, weights, first, coef)
                         continue
                     for i in range(ilo, ihi + 1):
                         r = i % nx if periodic else i

@@ -17,7 +17,17 @@ import numba
 import numpy as np
 from numba import prange
 
-from sphooc.mapper._deposit2d import BUFFER, CHUNK, FASTMATH, MODE_SNSB, S_MIN, SIDE, cell_extent
+from sphooc.mapper._deposit2d import (
+    BUFFER,
+    CHUNK,
+    FASTMATH,
+    MODE_SNSB,
+    S_MIN,
+    SIDE,
+    add_line,
+    cell_extent,
+    line_chord,
+)
 from sphooc.sph.kernels import Kernel, kernel_shape, per_kernel
 
 __all__ = ["deposit_kernel_3d"]
@@ -124,15 +134,8 @@ def _make(kernel: Kernel) -> Callable[..., None]:
                                 dv = (jlo0 + b + 0.5 - py) * inv_hy
                                 cv = cu + dv * dv
                                 line_q2[line] = cv
-                                line_first[line] = 0
-                                line_cells[line] = 0
-                                if cv < 1.0:
-                                    klo, khi = cell_extent(pz, math.sqrt(1.0 - cv) * hz, nz,
-                                                           periodic)
-                                    cells = max(khi - klo + 1, 0)
-                                    line_first[line] = klo
-                                    line_cells[line] = cells
-                                    count += cells
+                                count += line_chord(line_first, line_cells, line, cv, pz, hz,
+                                                    nz, periodic)
                         buffered = count <= BUFFER
                     if buffered:
                         for c in range(n_depth):
@@ -212,18 +215,8 @@ def _make(kernel: Kernel) -> Callable[..., None]:
                                 source += cells
                                 j = jlo0 + b
                                 jj = j % ny if periodic else j
-                                start_line = slab_row + jj * nz
-                                klo = line_first[ul]
-                                k = klo
-                                while k < klo + cells:
-                                    kk0 = k % nz if periodic else k
-                                    run = min(klo + cells - k, nz - kk0)
-                                    start = np.uint64(start_line + kk0)
-                                    src = np.uint64(first + k - klo)
-                                    for m in range(run):
-                                        um = np.uint64(m)
-                                        scratch[start + um] += coef * weights[src + um]
-                                    k += run
+                                add_line(scratch, slab_row + jj * nz, nz, periodic,
+                                         line_first[ul], cells, weights, first, coef)
                         continue
                     for i in range(ilo, ihi + 1):
                         r = i % nx if periodic else i
