@@ -10,8 +10,9 @@ with ``--make-fof-snapshot FILE N`` (N dark-matter particles in NFW clumps,
 :func:`sphooc.analysis.synthetic.clumpy_snapshot`) and pass it as ``SNAPSHOT``.
 
 Each long command runs on a copy of ``SNAPSHOT`` in a temporary directory; SIGINT is sent
-once the process has used ``--after`` seconds of CPU time (so it is inside its compiled
-kernels, past start-up), and two delays are measured: until the "stopped by Ctrl-C" line
+to its process group (as a terminal's Ctrl-C) once the process has used ``--after``
+seconds of CPU time (so it is inside its compiled kernels, past start-up; for
+``--workers``, whose workers compute, ``--after`` seconds of wall time), and two delays are measured: until the "stopped by Ctrl-C" line
 appears on stderr (the signal acted: the kernel piece returned and the stack unwound)
 and until the process has exited (clean-up and interpreter exit included). Prints a
 Markdown table with the median and worst of ``--repeat`` runs, and the load average.
@@ -20,6 +21,7 @@ Markdown table with the median and worst of ``--repeat`` runs, and the load aver
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
 import shutil
 import signal
@@ -44,6 +46,10 @@ COMMANDS = {
                                      "c.hdf5"],
     "power 256^3, 16 MiB": ["power", "{S}", "--resolution", "256", "--memory-limit", "16MiB",
                             "--out", "pw.csv"],
+    # Worker processes do the work, so the signal goes after --after seconds of wall time.
+    "project 2048^2 (snsb), --workers 2": ["project", "{S}", "--resolution", "2048",
+                                           "--levels", "1", "--workers", "2", "--out",
+                                           "d.npy"],
 }
 
 
@@ -54,8 +60,16 @@ def _cpu_seconds(pid: int) -> float:
 
 
 def measure(argv: list[str], cwd: Path, after: float) -> tuple[float, float, str, int]:
-    """Run, interrupt after ``after`` CPU seconds; return (to message, to exit, line, rc)."""
-    process = subprocess.Popen([*PYTHON, *argv], cwd=cwd, stderr=subprocess.PIPE, text=True)
+    """Run, interrupt after ``after`` CPU seconds; return (to message, to exit, line, rc).
+
+    The signal goes to the command's process group, as a terminal's Ctrl-C does (worker
+    processes of ``--workers`` included). With ``--workers`` the command itself idles
+    while its workers compute: ``after`` is then seconds of wall time.
+    """
+    process = subprocess.Popen([*PYTHON, *argv], cwd=cwd, stderr=subprocess.PIPE, text=True,
+                               start_new_session=True)
+    started = time.perf_counter()
+    on_workers = "--workers" in argv
     lines: list[tuple[float, str]] = []
 
     def read() -> None:
@@ -64,10 +78,12 @@ def measure(argv: list[str], cwd: Path, after: float) -> tuple[float, float, str
 
     reader = threading.Thread(target=read, daemon=True)
     reader.start()
-    while process.poll() is None and _cpu_seconds(process.pid) < after:
+    while process.poll() is None and (time.perf_counter() - started if on_workers
+                                      else _cpu_seconds(process.pid)) < after:
         time.sleep(0.005)
     sent = time.perf_counter()
-    process.send_signal(signal.SIGINT)
+    with contextlib.suppress(ProcessLookupError):  # it may have ended on its own
+        os.killpg(process.pid, signal.SIGINT)
     process.wait(timeout=600)
     ended = time.perf_counter()
     reader.join(timeout=10)
