@@ -387,14 +387,8 @@ class Gridder:
         if wrap and not slab_wrap:
             # The whole periodic lattice is held: the slab's rows may wrap around it
             # (at most two runs of rows).
-            m0 = r1
-            parts = []
-            start = c0
-            while start < c1:
-                local = start % m0
-                stop = min(c1, start + (m0 - local))
-                parts.append(field[local : local + stop - start])
-                start = stop
+            parts = [field[local : local + stop - start]
+                     for start, stop, local in multilevel.wrapped_runs(c0, c1, r1)]
             return np.concatenate(parts, axis=0), (c0, c1, False)
         return field[c0 - r0 : c1 - r0], (c0, c1, slab_wrap)
 

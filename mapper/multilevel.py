@@ -320,16 +320,10 @@ class LevelPlan:
         """
         deposit = self.methods[LEVEL_METHODS[self.method]].deposit
         radius = self.support_radii(hsml)
-        m0 = lattice.geometry.shape[0]
-        r0, r1 = rows
-        start = r0
-        while start < r1:
-            local = start % m0
-            stop = min(r1, start + (m0 - local))
-            part = out[start - r0 : stop - r0]
-            deposit(pos, radius, amounts, part, lattice.geometry, kernel,
-                    (local, local + stop - start), None)
-            start = stop
+        r0 = rows[0]
+        for start, stop, local in wrapped_runs(*rows, lattice.geometry.shape[0]):
+            deposit(pos, radius, amounts, out[start - r0 : stop - r0], lattice.geometry,
+                    kernel, (local, local + stop - start), None)
 
     def finish(
         self,
@@ -375,6 +369,31 @@ class LevelPlan:
         points = _smooth(buffer, -1.0 / 24.0, whole and g.periodic, g.periodic)
         rows = points[slab[0] - b0 : slab[1] - b0]
         out += rows.reshape(out.shape)
+
+
+def wrapped_runs(start: int, stop: int, period: int) -> list[tuple[int, int, int]]:
+    """Unwrapped rows ``[start, stop)`` of a periodic lattice as runs that do not wrap.
+
+    Parameters
+    ----------
+    start, stop : int
+        Unwrapped row range (``stop - start`` at most ``period``).
+    period : int
+        Rows of the lattice.
+
+    Returns
+    -------
+    list of (int, int, int)
+        ``(run_start, run_stop, local)``: unwrapped rows ``[run_start, run_stop)`` are
+        the lattice's rows ``[local, local + run_stop - run_start)``; at most two runs.
+    """
+    runs = []
+    while start < stop:
+        local = start % period
+        end = min(stop, start + (period - local))
+        runs.append((start, end, local))
+        start = end
+    return runs
 
 
 def lattice_plane(lattice: Lattice) -> tuple[int, ...]:
