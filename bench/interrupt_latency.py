@@ -12,10 +12,11 @@ with ``--make-fof-snapshot FILE N`` (N dark-matter particles in NFW clumps,
 Each long command runs on a copy of ``SNAPSHOT`` in a temporary directory; SIGINT is sent
 to its process group (as a terminal's Ctrl-C) once the process has used ``--after``
 seconds of CPU time (so it is inside its compiled kernels, past start-up; for
-``--workers``, whose workers compute, ``--after`` seconds of wall time), and two delays are measured: until the "stopped by Ctrl-C" line
-appears on stderr (the signal acted: the kernel piece returned and the stack unwound)
-and until the process has exited (clean-up and interpreter exit included). Prints a
-Markdown table with the median and worst of ``--repeat`` runs, and the load average.
+``--workers``, whose workers compute, ``--after`` seconds of wall time), and two delays
+are measured: until the "stopped by Ctrl-C" line appears on stderr (the signal acted:
+the kernel piece returned and the stack unwound) and until the process has exited
+(clean-up and interpreter exit included). Prints a Markdown table with the median and
+worst of ``--repeat`` runs, and the load average.
 """
 
 from __future__ import annotations
