@@ -28,7 +28,8 @@ from __future__ import annotations
 
 import numba
 import numpy as np
-from numba import prange
+
+from sphooc.sph.threads import thread_share, threaded
 
 __all__ = ["child_weights", "prolong_2d", "prolong_3d", "smooth_axis"]
 
@@ -66,14 +67,15 @@ def child_weights(factor: int, width: int = 3) -> np.ndarray:
 # The fields are finite (checked inputs), so NaN/inf semantics are not needed; with them
 # off, LLVM turns the limiter's min/max into selects. No reassociation: the sums keep
 # their order, so the result is the same to the bit.
-@numba.njit(parallel=True, cache=True, nogil=True, fastmath={"nnan", "ninf"})
-def smooth_axis(src, dst, axis, periodic, coef):  # pragma: no cover - compiled
+@numba.njit(cache=True, nogil=True, fastmath={"nnan", "ninf"}, error_model="numpy")
+def smooth_axis_share(src, dst, axis, periodic, coef, thread, threads):  # pragma: no cover
     """``dst = src + coef * (second difference of src along axis)``, conservative."""
     n0, n1, n2 = src.shape
     # One loop nest per axis, the neighbours' indices found once per row or column
     # (no modulo per cell), so that the innermost loop runs over contiguous cells.
     if axis == 0:
-        for i in prange(n0):
+        share_lo, share_hi = thread_share(0, n0, thread, threads)
+        for i in range(share_lo, share_hi):
             below = _neighbour(np.int64(i), -1, n0, periodic)
             above = _neighbour(np.int64(i), 1, n0, periodic)
             for j in range(n1):
@@ -83,7 +85,8 @@ def smooth_axis(src, dst, axis, periodic, coef):  # pragma: no cover - compiled
                     hi = src[above, j, k] if above >= 0 else c
                     dst[i, j, k] = _smoothed(c, lo, hi, coef)
     elif axis == 1:
-        for i in prange(n0):
+        share_lo, share_hi = thread_share(0, n0, thread, threads)
+        for i in range(share_lo, share_hi):
             for j in range(n1):
                 below = _neighbour(np.int64(j), -1, n1, periodic)
                 above = _neighbour(np.int64(j), 1, n1, periodic)
@@ -93,7 +96,8 @@ def smooth_axis(src, dst, axis, periodic, coef):  # pragma: no cover - compiled
                     hi = src[i, above, k] if above >= 0 else c
                     dst[i, j, k] = _smoothed(c, lo, hi, coef)
     else:
-        for i in prange(n0):
+        share_lo, share_hi = thread_share(0, n0, thread, threads)
+        for i in range(share_lo, share_hi):
             for j in range(n1):
                 for k in range(n2):
                     below = _neighbour(np.int64(k), -1, n2, periodic)
@@ -102,6 +106,9 @@ def smooth_axis(src, dst, axis, periodic, coef):  # pragma: no cover - compiled
                     lo = src[i, j, below] if below >= 0 else c
                     hi = src[i, j, above] if above >= 0 else c
                     dst[i, j, k] = _smoothed(c, lo, hi, coef)
+
+
+smooth_axis = threaded(smooth_axis_share)
 
 
 @numba.njit(cache=True, inline="always")
@@ -182,9 +189,11 @@ def _stencil_columns(m, width, periodic):  # pragma: no cover - compiled
     return columns
 
 
-@numba.njit(parallel=True, cache=True, nogil=True)
-def prolong_2d(
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def prolong_2d_share(
     coarse, r0, wrap0, m0, periodic1, factor, origin0, origin1, lo0, hi0, wx, buf, b0, n1,
+    thread,
+    threads,
 ):  # pragma: no cover - compiled  # fmt: skip
     """Add the refined children of lattice rows ``[lo0, hi0]`` into ``buf`` (2D)."""
     rows, m1 = coarse.shape[0], coarse.shape[1]
@@ -193,7 +202,8 @@ def prolong_2d(
     width = wx.shape[1]
     radius = width // 2
     columns = _stencil_columns(m1, width, periodic1)
-    for idx in prange(hi0 - lo0 + 1):
+    share_lo, share_hi = thread_share(0, hi0 - lo0 + 1, thread, threads)
+    for idx in range(share_lo, share_hi):
         big_i = lo0 + np.int64(idx)
         stencil = np.zeros((width, width))
         t = np.empty((width, f))
@@ -246,10 +256,15 @@ def prolong_2d(
                         buf[br, col, 0] += parent + theta * (child[a, b] - parent)
 
 
-@numba.njit(parallel=True, cache=True, nogil=True)
-def prolong_3d(
+prolong_2d = threaded(prolong_2d_share)
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def prolong_3d_share(
     coarse, r0, wrap0, m0, periodic12, factor, origin0, origin1, origin2, lo0, hi0, wx, buf,
     b0, n1, n2,
+    thread,
+    threads,
 ):  # pragma: no cover - compiled  # fmt: skip
     """Add the refined children of lattice rows ``[lo0, hi0]`` into ``buf`` (3D)."""
     rows, m1, m2 = coarse.shape
@@ -259,7 +274,8 @@ def prolong_3d(
     radius = width // 2
     columns = _stencil_columns(m1, width, periodic12)
     depths = _stencil_columns(m2, width, periodic12)
-    for idx in prange(hi0 - lo0 + 1):
+    share_lo, share_hi = thread_share(0, hi0 - lo0 + 1, thread, threads)
+    for idx in range(share_lo, share_hi):
         big_i = lo0 + np.int64(idx)
         stencil = np.zeros((width, width, width))
         t1 = np.empty((width, width, f))
@@ -328,3 +344,6 @@ def prolong_3d(
                             dep = dep0 + c
                             if dep >= 0 and dep < n2:
                                 buf[br, col, dep] += parent + theta * (child[a, b, c] - parent)
+
+
+prolong_3d = threaded(prolong_3d_share)

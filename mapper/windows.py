@@ -19,7 +19,6 @@ import math
 
 import numba
 import numpy as np
-from numba import prange
 
 __all__ = ["WINDOW_DEGREES", "window_weights"]
 
@@ -78,57 +77,56 @@ def _weights_loop(u, order, first, weights):  # pragma: no cover - compiled
         weights[p, 2] = c
 
 
-@numba.njit(parallel=True, cache=True, nogil=True)
+@numba.njit(cache=True, nogil=True, error_model="numpy")
 def deposit_window_2d(
     pos, amounts, scratch, order,
     ax0, ax1, x0, y0, dx, dy, nx, ny, periodic,
-    use_los, los_axis, los_lo, los_hi, row_lo, row_hi, threads,
+    use_los, los_axis, los_lo, los_hi, row_lo, row_hi, t, threads,
 ):  # fmt: skip
     """Add window-assigned amounts per unit area into ``scratch`` (threads, rows, ny)."""
     n = pos.shape[0]
     rows = row_hi - row_lo
     inv_area = 1.0 / (dx * dy)
     n_units = (n + _CHUNK - 1) // _CHUNK
-    for t in prange(threads):
-        base = t * rows * ny
-        for unit in range(t, n_units, threads):
-            for p in range(unit * _CHUNK, min(n, (unit + 1) * _CHUNK)):
-                if use_los and not periodic:
-                    z = pos[p, los_axis]
-                    if not (z >= los_lo and z < los_hi):
-                        continue
-                px = (pos[p, ax0] - x0) / dx
-                py = (pos[p, ax1] - y0) / dy
-                if not periodic and order == 0:
-                    # The upper box face belongs to the last cell, as in SNSB.
-                    if px == nx:
-                        px = nx - 0.5
-                    if py == ny:
-                        py = ny - 0.5
-                i0, a0, a1, a2 = _axis_weights(px, order)
-                j0, b0, b1, b2 = _axis_weights(py, order)
-                value = amounts[p] * inv_area
-                for a in range(order + 1):
-                    i = i0 + a
+    base = t * rows * ny
+    for unit in range(t, n_units, threads):
+        for p in range(unit * _CHUNK, min(n, (unit + 1) * _CHUNK)):
+            if use_los and not periodic:
+                z = pos[p, los_axis]
+                if not (z >= los_lo and z < los_hi):
+                    continue
+            px = (pos[p, ax0] - x0) / dx
+            py = (pos[p, ax1] - y0) / dy
+            if not periodic and order == 0:
+                # The upper box face belongs to the last cell, as in SNSB.
+                if px == nx:
+                    px = nx - 0.5
+                if py == ny:
+                    py = ny - 0.5
+            i0, a0, a1, a2 = _axis_weights(px, order)
+            j0, b0, b1, b2 = _axis_weights(py, order)
+            value = amounts[p] * inv_area
+            for a in range(order + 1):
+                i = i0 + a
+                if periodic:
+                    i = i % nx
+                if i < row_lo or i >= row_hi:
+                    continue
+                wa = a0 if a == 0 else (a1 if a == 1 else a2)
+                for b in range(order + 1):
+                    j = j0 + b
                     if periodic:
-                        i = i % nx
-                    if i < row_lo or i >= row_hi:
+                        j = j % ny
+                    elif j < 0 or j >= ny:
                         continue
-                    wa = a0 if a == 0 else (a1 if a == 1 else a2)
-                    for b in range(order + 1):
-                        j = j0 + b
-                        if periodic:
-                            j = j % ny
-                        elif j < 0 or j >= ny:
-                            continue
-                        wb = b0 if b == 0 else (b1 if b == 1 else b2)
-                        scratch[base + (i - row_lo) * ny + j] += value * wa * wb
+                    wb = b0 if b == 0 else (b1 if b == 1 else b2)
+                    scratch[base + (i - row_lo) * ny + j] += value * wa * wb
 
 
-@numba.njit(parallel=True, cache=True, nogil=True)
+@numba.njit(cache=True, nogil=True, error_model="numpy")
 def deposit_window_3d(
     pos, amounts, scratch, order,
-    x0, y0, z0, dx, dy, dz, nx, ny, nz, periodic, row_lo, row_hi, threads,
+    x0, y0, z0, dx, dy, dz, nx, ny, nz, periodic, row_lo, row_hi, t, threads,
 ):  # fmt: skip
     """Add window-assigned amounts per unit volume into ``scratch`` (threads, rows, ny, nz)."""
     n = pos.shape[0]
@@ -136,44 +134,43 @@ def deposit_window_3d(
     plane = ny * nz
     inv_volume = 1.0 / (dx * dy * dz)
     n_units = (n + _CHUNK - 1) // _CHUNK
-    for t in prange(threads):
-        base = t * rows * plane
-        for unit in range(t, n_units, threads):
-            for p in range(unit * _CHUNK, min(n, (unit + 1) * _CHUNK)):
-                px = (pos[p, 0] - x0) / dx
-                py = (pos[p, 1] - y0) / dy
-                pz = (pos[p, 2] - z0) / dz
-                if not periodic and order == 0:
-                    if px == nx:
-                        px = nx - 0.5
-                    if py == ny:
-                        py = ny - 0.5
-                    if pz == nz:
-                        pz = nz - 0.5
-                i0, a0, a1, a2 = _axis_weights(px, order)
-                j0, b0, b1, b2 = _axis_weights(py, order)
-                k0, c0, c1, c2 = _axis_weights(pz, order)
-                value = amounts[p] * inv_volume
-                for a in range(order + 1):
-                    i = i0 + a
+    base = t * rows * plane
+    for unit in range(t, n_units, threads):
+        for p in range(unit * _CHUNK, min(n, (unit + 1) * _CHUNK)):
+            px = (pos[p, 0] - x0) / dx
+            py = (pos[p, 1] - y0) / dy
+            pz = (pos[p, 2] - z0) / dz
+            if not periodic and order == 0:
+                if px == nx:
+                    px = nx - 0.5
+                if py == ny:
+                    py = ny - 0.5
+                if pz == nz:
+                    pz = nz - 0.5
+            i0, a0, a1, a2 = _axis_weights(px, order)
+            j0, b0, b1, b2 = _axis_weights(py, order)
+            k0, c0, c1, c2 = _axis_weights(pz, order)
+            value = amounts[p] * inv_volume
+            for a in range(order + 1):
+                i = i0 + a
+                if periodic:
+                    i = i % nx
+                if i < row_lo or i >= row_hi:
+                    continue
+                wa = a0 if a == 0 else (a1 if a == 1 else a2)
+                for b in range(order + 1):
+                    j = j0 + b
                     if periodic:
-                        i = i % nx
-                    if i < row_lo or i >= row_hi:
+                        j = j % ny
+                    elif j < 0 or j >= ny:
                         continue
-                    wa = a0 if a == 0 else (a1 if a == 1 else a2)
-                    for b in range(order + 1):
-                        j = j0 + b
+                    wab = wa * (b0 if b == 0 else (b1 if b == 1 else b2))
+                    for c in range(order + 1):
+                        k = k0 + c
                         if periodic:
-                            j = j % ny
-                        elif j < 0 or j >= ny:
+                            k = k % nz
+                        elif k < 0 or k >= nz:
                             continue
-                        wab = wa * (b0 if b == 0 else (b1 if b == 1 else b2))
-                        for c in range(order + 1):
-                            k = k0 + c
-                            if periodic:
-                                k = k % nz
-                            elif k < 0 or k >= nz:
-                                continue
-                            wc = c0 if c == 0 else (c1 if c == 1 else c2)
-                            cell = base + (i - row_lo) * plane + j * nz + k
-                            scratch[cell] += value * wab * wc
+                        wc = c0 if c == 0 else (c1 if c == 1 else c2)
+                        cell = base + (i - row_lo) * plane + j * nz + k
+                        scratch[cell] += value * wab * wc

@@ -10,6 +10,8 @@ from __future__ import annotations
 import numba
 import numpy as np
 
+from sphooc.sph.threads import thread_share, threaded
+
 
 @numba.njit(cache=True)
 def transpose_count(offsets, indices, n):
@@ -31,10 +33,11 @@ def transpose_fill(offsets, indices, transposed_offsets, transposed_indices):
             cursor[column] += 1
 
 
-@numba.njit(parallel=True, cache=True)
-def union_count(a_offsets, a_indices, b_offsets, b_indices, counts):
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def union_count_share(a_offsets, a_indices, b_offsets, b_indices, counts, thread, threads):
     """Size of the union of row ``i`` of two sorted CSR patterns, per row."""
-    for row in numba.prange(a_offsets.size - 1):
+    share_lo, share_hi = thread_share(0, a_offsets.size - 1, thread, threads)
+    for row in range(share_lo, share_hi):
         ia = a_offsets[row]
         ib = b_offsets[row]
         ea = a_offsets[row + 1]
@@ -52,10 +55,16 @@ def union_count(a_offsets, a_indices, b_offsets, b_indices, counts):
         counts[row] = found
 
 
-@numba.njit(parallel=True, cache=True)
-def union_fill(a_offsets, a_indices, b_offsets, b_indices, offsets, indices):
+union_count = threaded(union_count_share)
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def union_fill_share(
+    a_offsets, a_indices, b_offsets, b_indices, offsets, indices, thread, threads
+):
     """Write the sorted union of row ``i`` of two sorted CSR patterns."""
-    for row in numba.prange(a_offsets.size - 1):
+    share_lo, share_hi = thread_share(0, a_offsets.size - 1, thread, threads)
+    for row in range(share_lo, share_hi):
         ia = a_offsets[row]
         ib = b_offsets[row]
         ea = a_offsets[row + 1]
@@ -73,3 +82,6 @@ def union_fill(a_offsets, a_indices, b_offsets, b_indices, offsets, indices):
                 ia += 1
                 ib += 1
             cursor += 1
+
+
+union_fill = threaded(union_fill_share)

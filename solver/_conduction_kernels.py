@@ -23,6 +23,7 @@ import numba
 import numpy as np
 
 from sphooc.sph.kernels import kernel_dw
+from sphooc.sph.threads import thread_share, threaded
 
 ACTION_APPLY = 0  # out[i] += sum_j K_ij (x_i - x_j)
 ACTION_DIAGONAL = 1  # out[i] += sum_j K_ij
@@ -86,8 +87,8 @@ def _pair_coefficient(kernel, i, j, positions, box, periodic, inverse_hsml, volu
     return -dt * (volume[i] * volume[j]) * (projection * gradient * 0.5 / (r2 * r))
 
 
-@numba.njit(parallel=True, cache=True)
-def pair_sums(
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def pair_sums_share(
     action,
     kernel,
     x,
@@ -105,6 +106,8 @@ def pair_sums(
     volume,
     tensors,
     dt,
+    thread,
+    threads,
 ):
     """Accumulate pair sums of rows ``[row_first, row_stop)`` over one index block.
 
@@ -133,7 +136,8 @@ def pair_sums(
         Time step.
     """
     block_stop = block_start + block.size
-    for i in numba.prange(row_first, row_stop):
+    share_lo, share_hi = thread_share(row_first, row_stop, thread, threads)
+    for i in range(share_lo, share_hi):
         first = max(offsets[i], block_start)
         last = min(offsets[i + 1], block_stop)
         total = 0.0
@@ -157,8 +161,11 @@ def pair_sums(
         out[i] += total
 
 
-@numba.njit(parallel=True, cache=True)
-def gather_gradient(
+pair_sums = threaded(pair_sums_share)
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def gather_gradient_share(
     kernel,
     values,
     out,
@@ -172,10 +179,13 @@ def gather_gradient(
     periodic,
     hsml,
     volume,
+    thread,
+    threads,
 ):
     """Accumulate the SPH gradient ``sum_j V_j (f_j - f_i) grad_i W(r_ij, H_i)`` (n, 3)."""
     block_stop = block_start + block.size
-    for i in numba.prange(row_first, row_stop):
+    share_lo, share_hi = thread_share(row_first, row_stop, thread, threads)
+    for i in range(share_lo, share_hi):
         first = max(offsets[i], block_start)
         last = min(offsets[i + 1], block_stop)
         hi = hsml[i]
@@ -203,3 +213,6 @@ def gather_gradient(
         out[i, 0] += gx
         out[i, 1] += gy
         out[i, 2] += gz
+
+
+gather_gradient = threaded(gather_gradient_share)

@@ -16,6 +16,7 @@ import numba
 import numpy as np
 
 from sphooc.sph.kernels import kernel_w
+from sphooc.sph.threads import thread_share, threaded
 
 # What a walk does with every particle found: count it, record it, or add its kernel
 # weighted mass to the density of the query.
@@ -151,8 +152,8 @@ def _box_gap_far(x, lo, hi, box, inverse_box, periodic):
     return max(delta - half, 0.0), delta + half, shift
 
 
-@numba.njit(parallel=True, cache=True)
-def walk_tree(
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def walk_tree_share(
     action,
     kernel,
     visit,
@@ -176,6 +177,8 @@ def walk_tree(
     offsets,
     indices,
     result,
+    thread,
+    threads,
 ):
     """Visit, for every query, the particles strictly within its radius.
 
@@ -238,7 +241,8 @@ def walk_tree(
     half_box = 0.5 * box - slack
     inverse_box = 1.0 / box
     nblocks = (nquery + BLOCK - 1) // BLOCK
-    for block in numba.prange(nblocks):
+    share_lo, share_hi = thread_share(0, nblocks, thread, threads)
+    for block in range(share_lo, share_hi):
         stack = np.empty(_STACK, dtype=np.int64)
         leaves = np.empty(_MAX_LEAVES, dtype=np.int64)
         first = block * BLOCK
@@ -420,8 +424,13 @@ def walk_tree(
                 indices[offsets[q] : offsets[q + 1]].sort()
 
 
-@numba.njit(parallel=True, cache=True)
-def radius_guess(order, node_start, node_stop, low, high, depth, ndim, target, guess):
+walk_tree = threaded(walk_tree_share)
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def radius_guess_share(
+    order, node_start, node_stop, low, high, depth, ndim, target, guess, thread, threads
+):
     """First search radius per particle from the density of its smallest node holding
     at least ``target`` particles: ``(target V / (4 pi / 3 count))**(1 / ndim)``-like.
 
@@ -442,7 +451,8 @@ def radius_guess(order, node_start, node_stop, low, high, depth, ndim, target, g
     first_leaf = (1 << depth) - 1
     nleaves = first_leaf + 1
     ball = (4.0 * np.pi / 3.0, np.pi, 2.0)
-    for leaf_index in numba.prange(nleaves):
+    share_lo, share_hi = thread_share(0, nleaves, thread, threads)
+    for leaf_index in range(share_lo, share_hi):
         node = first_leaf + leaf_index
         value = np.inf
         while True:
@@ -459,3 +469,6 @@ def radius_guess(order, node_start, node_stop, low, high, depth, ndim, target, g
             node = (node - 1) // 2
         for slot in range(node_start[first_leaf + leaf_index], node_stop[first_leaf + leaf_index]):
             guess[order[slot]] = value
+
+
+radius_guess = threaded(radius_guess_share)

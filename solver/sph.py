@@ -18,6 +18,7 @@ from sphooc.solver import _tree
 from sphooc.solver._checks import check_positions, check_radii, per_particle
 from sphooc.solver.neighbours import KDTree
 from sphooc.sph.kernels import get_kernel, kernel_dw, kernel_values, kernel_w
+from sphooc.sph.threads import thread_share, threaded
 
 __all__ = ["kernel_neighbour_numbers", "smoothing_lengths", "sph_density"]
 
@@ -97,10 +98,13 @@ def kernel_neighbour_numbers(
     return _VOLUME * hsml**3 * np.asarray(densities, dtype=np.float64) / masses
 
 
-@numba.njit(parallel=True, cache=True)
-def _row_distances(offsets, indices, query_points, points, box, periodic, distances):
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def _row_distances_share(
+    offsets, indices, query_points, points, box, periodic, distances, thread, threads
+):
     """Minimum-image distance from query row ``q`` to each of its listed particles."""
-    for row in numba.prange(offsets.size - 1):
+    share_lo, share_hi = thread_share(0, offsets.size - 1, thread, threads)
+    for row in range(share_lo, share_hi):
         for k in range(offsets[row], offsets[row + 1]):
             j = indices[k]
             r2 = 0.0
@@ -112,9 +116,13 @@ def _row_distances(offsets, indices, query_points, points, box, periodic, distan
             distances[k] = np.sqrt(r2)
 
 
-@numba.njit(parallel=True, cache=True)
-def _solve_rows(
-    kernel, offsets, indices, distances, masses, query_masses, radius, target, tolerance, hsml
+_row_distances = threaded(_row_distances_share)
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def _solve_rows_share(
+    kernel, offsets, indices, distances, masses, query_masses, radius, target, tolerance, hsml,
+    thread, threads,
 ):
     """Solve ``(4 pi / 3) / m_i sum_j m_j w(r_ij / H) = target`` for H in (0, radius].
 
@@ -122,7 +130,8 @@ def _solve_rows(
     bracket. Returns H per row in ``hsml``. ``kernel`` is the kernel's number
     (``Kernel.index``).
     """
-    for row in numba.prange(offsets.size - 1):
+    share_lo, share_hi = thread_share(0, offsets.size - 1, thread, threads)
+    for row in range(share_lo, share_hi):
         start = offsets[row]
         stop = offsets[row + 1]
         scale = 4.0 * np.pi / 3.0 / query_masses[row]
@@ -148,6 +157,9 @@ def _solve_rows(
             step = h - value / slope if slope > 0.0 else -1.0
             h = step if low < step < high else 0.5 * (low + high)
         hsml[row] = h
+
+
+_solve_rows = threaded(_solve_rows_share)
 
 
 def smoothing_lengths(
