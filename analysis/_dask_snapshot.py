@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import functools
 import itertools
 import logging
 import math
@@ -50,6 +51,9 @@ _TASKS_PER_THREAD = 4
 _STORED = (HDF5DatasetSource, BinarySource, ConstantSource)
 # Connect and comm timeouts of a local cluster: generous, for a loaded machine.
 _LOCAL_TIMEOUT = "300s"
+#: Seconds a nanny gives its worker to stop once the command is interrupted (0.8 of it
+#: before the kill).
+_INTERRUPTED_CLOSE = 0.25
 
 
 class _RowRange(RowSource):
@@ -433,6 +437,27 @@ def connected(client: Any) -> Iterator[Any]:
     yield _with_workers(client, f"of {client!r}")
 
 
+def _started(cluster_class: Any, **options: Any) -> Any:
+    """``cluster_class(**options)``; one interrupted while it starts is closed quietly.
+
+    A Ctrl-C while the workers start leaves a cluster that is not complete, which
+    Dask's exit handler would then close with a traceback (a worker still starting).
+    It is closed here instead, its errors suppressed, and the interrupt goes on.
+    """
+    from distributed.deploy.spec import SpecCluster
+
+    instances = getattr(SpecCluster, "_instances", None)
+    before = set(instances) if instances is not None else set()
+    try:
+        return cluster_class(**options)
+    except BaseException:
+        for partial in set(instances or ()) - before:
+            with contextlib.suppress(Exception):
+                partial.close(timeout=_INTERRUPTED_CLOSE * 20)
+            instances.discard(partial)  # type: ignore[union-attr]
+        raise
+
+
 @contextlib.contextmanager
 def local_cluster(workers: int) -> Iterator[Any]:
     """A client of a ``LocalCluster`` of ``workers`` processes, closed after the block.
@@ -463,13 +488,22 @@ def local_cluster(workers: int) -> Iterator[Any]:
     # workers that start slowly on a busy machine still join.
     with dask.config.set({"distributed.comm.timeouts.connect": _LOCAL_TIMEOUT,
                           "distributed.comm.timeouts.tcp": _LOCAL_TIMEOUT}), \
-            LocalCluster(n_workers=int(workers), threads_per_worker=1, processes=True,
-                         dashboard_address=None, env={"NUMBA_NUM_THREADS": share},
-                         silence_logs=logging.ERROR,
-                         # A terminal's Ctrl-C reaches the workers too; the command
-                         # handles it alone (one line, no traceback per worker).
-                         preload=["sphooc.analysis._dask_worker"],
-                         scheduler_kwargs={"dashboard": False,
-                                           "dashboard_address": "127.0.0.1:0"}) as cluster, \
+            _started(LocalCluster, n_workers=int(workers), threads_per_worker=1,
+                     processes=True, dashboard_address=None,
+                     env={"NUMBA_NUM_THREADS": share}, silence_logs=logging.ERROR,
+                     # A terminal's Ctrl-C reaches the workers too; the command
+                     # handles it alone (one line, no traceback per worker).
+                     preload=["sphooc.analysis._dask_worker"],
+                     scheduler_kwargs={"dashboard": False,
+                                       "dashboard_address": "127.0.0.1:0"}) as cluster, \
             Client(cluster, set_as_default=False) as client:
-        yield client
+        try:
+            yield client
+        except BaseException:
+            # Interrupted (Ctrl-C, SIGTERM) or failed: a worker in the middle of a
+            # compiled kernel finishes its task before it stops, and its nanny waits 4 s
+            # (0.8 of its close timeout) before killing it. Its results are not wanted
+            # any more: give it a moment, then it is killed.
+            for nanny in list(cluster.workers.values()):
+                nanny.close = functools.partial(nanny.close, timeout=_INTERRUPTED_CLOSE)
+            raise

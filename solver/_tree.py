@@ -86,9 +86,59 @@ def _bounds(perm, points, start, stop, low, high, node):
                 high[node, axis] = x
 
 
-@numba.njit(parallel=True, cache=True)
-def build_tree(points, depth, perm, node_start, node_stop, low, high):
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def _split_nodes_share(points, perm, node_start, node_stop, low, high, first, last, thread,
+                       threads):  # fmt: skip
+    """Split nodes ``[first, last)`` (one level) at the median of their widest axis."""
+    share_lo, share_hi = thread_share(first, last, thread, threads)
+    for node in range(share_lo, share_hi):
+        start = node_start[node]
+        stop = node_stop[node]
+        _bounds(perm, points, start, stop, low, high, node)
+        axis = 0
+        widest = -1.0
+        for d in range(3):
+            extent = high[node, d] - low[node, d]
+            if extent > widest:
+                widest = extent
+                axis = d
+        middle = start + (stop - start) // 2
+        if stop - start > 1:
+            _select(perm, points, axis, start, stop - 1, middle)
+        node_start[2 * node + 1] = start
+        node_stop[2 * node + 1] = middle
+        node_start[2 * node + 2] = middle
+        node_stop[2 * node + 2] = stop
+
+
+_split_nodes = threaded(_split_nodes_share)
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def _leaf_bounds_share(points, perm, node_start, node_stop, low, high, first, last, thread,
+                       threads):  # fmt: skip
+    """Bounding boxes of the leaves ``[first, last)``."""
+    share_lo, share_hi = thread_share(first, last, thread, threads)
+    for node in range(share_lo, share_hi):
+        _bounds(perm, points, node_start[node], node_stop[node], low, high, node)
+
+
+_leaf_bounds = threaded(_leaf_bounds_share)
+
+
+def build_tree(
+    points: np.ndarray,
+    depth: int,
+    perm: np.ndarray,
+    node_start: np.ndarray,
+    node_stop: np.ndarray,
+    low: np.ndarray,
+    high: np.ndarray,
+) -> None:
     """Cut the tree: fill ``perm`` (tree order), node ranges and node bounding boxes.
+
+    One compiled call per level (its nodes shared among the threads), so that a signal
+    acts between two levels.
 
     Parameters
     ----------
@@ -104,33 +154,15 @@ def build_tree(points, depth, perm, node_start, node_stop, low, high):
         Output: tight bounding box of each node's particles.
     """
     n = points.shape[0]
-    for i in range(n):
-        perm[i] = i
+    perm[:] = np.arange(n, dtype=np.int64)
     node_start[0] = 0
     node_stop[0] = n
+    arrays = (points, perm, node_start, node_stop, low, high)
     for level in range(depth):
         first = (1 << level) - 1
-        for node in numba.prange(first, 2 * first + 1):
-            start = node_start[node]
-            stop = node_stop[node]
-            _bounds(perm, points, start, stop, low, high, node)
-            axis = 0
-            widest = -1.0
-            for d in range(3):
-                extent = high[node, d] - low[node, d]
-                if extent > widest:
-                    widest = extent
-                    axis = d
-            middle = start + (stop - start) // 2
-            if stop - start > 1:
-                _select(perm, points, axis, start, stop - 1, middle)
-            node_start[2 * node + 1] = start
-            node_stop[2 * node + 1] = middle
-            node_start[2 * node + 2] = middle
-            node_stop[2 * node + 2] = stop
+        _split_nodes(*arrays, first, 2 * first + 1)
     first_leaf = (1 << depth) - 1
-    for node in numba.prange(first_leaf, 2 * first_leaf + 1):
-        _bounds(perm, points, node_start[node], node_stop[node], low, high, node)
+    _leaf_bounds(*arrays, first_leaf, 2 * first_leaf + 1)
 
 
 @numba.njit(cache=True, inline="always")

@@ -438,3 +438,38 @@ def test_ctrl_c_with_workers_prints_one_line(gadget4, tmp_path):
     assert done.stderr.strip().splitlines() == [
         "sphooc project: stopped by Ctrl-C; no partial output was kept"]
     assert not out.exists()
+
+
+def test_a_cluster_interrupted_while_starting_is_closed_quietly():
+    # Ctrl-C while the workers start: Dask's exit handler would close the half-started
+    # cluster with a traceback (AssertionError: Status.init); it is closed here instead.
+    from distributed.deploy.spec import SpecCluster
+
+    closed: list[float] = []
+
+    class Starting:
+        def __init__(self, **options):
+            SpecCluster._instances.add(self)  # registered for Dask's exit handler
+            raise KeyboardInterrupt
+
+        def close(self, timeout=None):
+            closed.append(timeout)
+            raise AssertionError("Status.init")  # as Dask's close of a starting cluster
+
+    with pytest.raises(KeyboardInterrupt):
+        _dask_snapshot._started(Starting)
+    assert len(closed) == 1
+    assert not any(isinstance(c, Starting) for c in SpecCluster._instances)
+
+
+@pytest.mark.slow
+def test_an_interrupted_local_cluster_gives_its_workers_a_short_close():
+    # A worker inside a kernel finishes its task before it stops; after an interrupt
+    # its nanny waits a fraction of a second for that, not its 4 s default.
+    with pytest.raises(KeyboardInterrupt), _dask_snapshot.local_cluster(1) as live:
+        nannies = list(live.cluster.workers.values())
+        assert nannies
+        raise KeyboardInterrupt
+    for nanny in nannies:
+        assert nanny.close.keywords["timeout"] == _dask_snapshot._INTERRUPTED_CLOSE
+        assert nanny.status.name == "closed"
