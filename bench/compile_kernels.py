@@ -73,7 +73,9 @@ conduct(pos, m, rho, h, 1.0 + rng.random(n), 1e-3, 1.0, box_size=1.0)
 def _run(code: str, source: str) -> float:
     with tempfile.TemporaryDirectory() as cache:
         before = resource.getrusage(resource.RUSAGE_CHILDREN)
-        subprocess.run([sys.executable, "-c", source], check=True,
+        # cwd away from any checkout: "python -c" puts the working directory first on
+        # sys.path, which would shadow PYTHONPATH's sphooc.
+        subprocess.run([sys.executable, "-c", source], check=True, cwd=cache,
                        env={**os.environ, "PYTHONPATH": code, "NUMBA_CACHE_DIR": cache})
         after = resource.getrusage(resource.RUSAGE_CHILDREN)
     return (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
