@@ -65,10 +65,17 @@ def _attributes(map_: Any) -> dict[str, Any]:
 def _write_fits(map_: Any, path: Path) -> None:
     from astropy.io import fits
 
-    values = map_.to_numpy()
-    # FITS stores the first axis fastest: transpose so NAXIS1 runs along the first map axis.
-    hdu = fits.PrimaryHDU(values.T)
-    header = hdu.header
+    # The map's own array, written in strips (to_numpy, or astropy's HDU, would copy it
+    # whole first, outside the budget).
+    values = np.asarray(map_.values.value if hasattr(map_.values, "value") else map_.values)
+    header = fits.Header()
+    header["SIMPLE"] = True
+    header["BITPIX"] = -64
+    header["NAXIS"] = values.ndim
+    # FITS stores the first axis fastest: NAXIS1 runs along the first map axis.
+    for number, length in enumerate(values.shape, start=1):
+        header[f"NAXIS{number}"] = length
+    header["EXTEND"] = True
     header["BUNIT"] = map_.unit.to_string("fits")
     mapped = [i for i in range(3) if i != map_.axis] if map_.axis is not None else [0, 1, 2]
     scale = float(map_.length_unit.to_value("kpc"))
@@ -107,8 +114,29 @@ def _write_fits(map_: Any, path: Path) -> None:
                 header["OMEGAB"] = (cosmology["Ob0"], "baryon density parameter today")
     if np.isfinite(map_.mass_error):
         header["MASSERR"] = (map_.mass_error, "relative mass error of the map")
-    with atomic_output(path) as temporary:
-        hdu.writeto(temporary)
+    with atomic_output(path) as temporary, open(temporary, "wb") as stream:
+        stream.write(header.tostring().encode("ascii"))
+        _write_fits_data(values, stream)
+
+
+#: Bytes of map values converted and written at a time into a FITS file.
+_FITS_STRIP_BYTES = 8 << 20
+
+
+def _write_fits_data(values: np.ndarray, stream: Any) -> None:
+    """Write ``values`` as FITS data (big-endian float64, first axis fastest), padded.
+
+    Strips along the last axis (the slowest in FITS order) of about
+    :data:`_FITS_STRIP_BYTES` are transposed and byte-swapped one at a time.
+    """
+    plane = max(1, values[..., 0].size * 8) if values.size else 1
+    step = max(1, _FITS_STRIP_BYTES // plane)
+    last = values.shape[-1]
+    for start in range(0, last, step):
+        strip = values[..., start : start + step].T
+        stream.write(np.ascontiguousarray(strip, dtype=">f8").data)
+    # The data unit fills whole 2880-byte blocks.
+    stream.write(bytes(-(values.size * 8) % 2880))
 
 
 def write_map(map_: Any, path: str | Path, **figure: Any) -> Path:

@@ -201,3 +201,27 @@ def test_power_reports_progress_unless_told_not_to(snapshot_file: Path, tmp_path
     assert main(["power", str(snapshot_file), "--resolution", "16", "--out", str(out),
                  "--no-progress"]) == 0
     assert "particles" not in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(("command", "resolution"), [("project", "24"), ("grid", "12")])
+@pytest.mark.parametrize("strip_bytes", [1, 8 << 20])
+def test_fits_written_in_strips_reads_back_exactly(snapshot_file: Path, tmp_path: Path,
+                                                   monkeypatch, command, resolution,
+                                                   strip_bytes) -> None:
+    # The FITS data is written strip by strip from the map's own array (no whole copy);
+    # one plane per strip or all at once, astropy reads the same values and a valid file.
+    from astropy.io import fits
+
+    from sphooc.analysis import output
+
+    monkeypatch.setattr(output, "_FITS_STRIP_BYTES", strip_bytes)
+    stem = tmp_path / command
+    for suffix in (".fits", ".npy"):
+        assert main([command, str(snapshot_file), "--resolution", resolution,
+                     "--out", f"{stem}{suffix}"]) == 0
+    expected = np.load(f"{stem}.npy")
+    assert (tmp_path / f"{command}.fits").stat().st_size % 2880 == 0
+    with fits.open(f"{stem}.fits") as hdus:
+        hdus.verify("exception")
+        assert hdus[0].header["NAXIS"] == expected.ndim
+        np.testing.assert_array_equal(np.array(hdus[0].data).T, expected)
