@@ -91,11 +91,13 @@ def test_peak_memory_of_each_command(snapshot, compiled, baseline, tmp_path, com
 # the file written from it must not add full-size copies of them outside the budget.
 WHOLE_BUDGET = 64 << 20
 WHOLE = [
-    ["project", "--resolution", "2048", "--levels", "1", "--out", "{T}/p.npy"],
+    # FITS too: its data is written in strips from the map's own array (a whole
+    # transposed copy, 32 MiB here, took it over the limit: 321 MiB against 313).
+    ["project", "--resolution", "2048", "--levels", "1", "--out", "{T}/p.fits"],
     ["project", "--resolution", "2048", "--levels", "auto", "--out", "{T}/p.npy"],
     ["grid", "--resolution", "160", "--out", "{T}/g.zarr"],
 ]
-WHOLE_IDS = ["project-2048-levels-1", "project-2048-levels-auto", "grid-160-zarr"]
+WHOLE_IDS = ["project-2048-levels-1-fits", "project-2048-levels-auto", "grid-160-zarr"]
 # Warm-up runs small enough to be quick and large enough that coarse levels are used
 # (their kernels must be in numba's cache too).
 WHOLE_WARM = {"project": "512", "grid": "160"}
