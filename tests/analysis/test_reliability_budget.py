@@ -46,6 +46,14 @@ def _peak(*argv) -> int:
     return int(done.stdout.split()[-1])
 
 
+def _warm(*argv) -> None:
+    # In this process: the kernels land in numba's on-disk cache all the same, without
+    # a fresh interpreter's imports per warm-up run.
+    from sphooc.analysis.cli import main
+
+    assert main([str(a) for a in argv]) == 0
+
+
 @pytest.fixture(scope="module")
 def baseline(snapshot):
     return _peak("info", snapshot)
@@ -66,11 +74,14 @@ IDS = ["project-512", "grid-96", "halos", "profile", "power-32", "power-128"]
 def compiled(snapshot, tmp_path_factory):
     """Each command once on a tiny grid, so that its kernels are in numba's cache."""
     work = tmp_path_factory.mktemp("warm")
+    done = set()
     for name, *options in COMMANDS:
         options = [o.format(T=work) for o in options]
         if "--resolution" in options:
             options[options.index("--resolution") + 1] = "8"
-        _peak(name, snapshot, *options, "--memory-limit", str(BUDGET))
+        if tuple(options) not in done:  # the two power runs warm up alike
+            done.add(tuple(options))
+            _warm(name, snapshot, *options, "--memory-limit", str(BUDGET))
 
 
 @pytest.mark.slow
@@ -110,7 +121,7 @@ def compiled_whole(snapshot, tmp_path_factory):
     for name, *options in WHOLE:
         options = [o.format(T=work) for o in options]
         options[options.index("--resolution") + 1] = WHOLE_WARM[name]
-        _peak(name, snapshot, *options, "--memory-limit", str(WHOLE_BUDGET))
+        _warm(name, snapshot, *options, "--memory-limit", str(WHOLE_BUDGET))
 
 
 @pytest.mark.slow
