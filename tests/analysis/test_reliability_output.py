@@ -83,7 +83,7 @@ def test_png_overwrite_on_a_full_disk_keeps_the_old_png(snapshot, tmp_path, monk
 
 @pytest.mark.parametrize("suffix", [".npy", ".fits"])
 def test_maps_on_a_full_disk_leave_no_junk(snapshot, tmp_path, monkeypatch, suffix):
-    import astropy.io.fits
+    from sphooc.analysis import output
 
     out = tmp_path / f"map{suffix}"
     out.write_bytes(b"old map")
@@ -92,12 +92,12 @@ def test_maps_on_a_full_disk_leave_no_junk(snapshot, tmp_path, monkeypatch, suff
         fileobj.write(b"\x93NUMPY half")
         _no_space()
 
-    def half_written_fits(self, name, *_args, **_kwargs):
-        with open(name, "wb") as handle:
-            half_written(handle)
+    def half_written_fits(values, stream):
+        stream.write(values.tobytes()[:100])  # after the header: data cut short
+        _no_space()
 
     monkeypatch.setattr(np.lib.format, "write_array", half_written)
-    monkeypatch.setattr(astropy.io.fits.HDUList, "writeto", half_written_fits)
+    monkeypatch.setattr(output, "_write_fits_data", half_written_fits)
     assert main(["project", str(snapshot), "--resolution", "16", "--out", str(out)]) == 1
     assert out.read_bytes() == b"old map"
     assert _listing(tmp_path) == ["S.hdf5", f"map{suffix}"]
