@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import concurrent.futures
 import functools
+import os
 import threading
 from collections.abc import Callable
 
@@ -21,6 +22,19 @@ __all__ = ["run_per_thread", "thread_share", "threaded"]
 _pool: concurrent.futures.ThreadPoolExecutor | None = None
 _pool_size = 0
 _pool_lock = threading.Lock()
+
+
+def _forget_pool_in_child() -> None:
+    # A forked child has none of the parent's pool threads: its first call must start
+    # a pool of its own (the parent's would take the shares and never run them).
+    global _pool, _pool_size, _pool_lock
+    _pool = None
+    _pool_size = 0
+    _pool_lock = threading.Lock()
+
+
+if hasattr(os, "register_at_fork"):
+    os.register_at_fork(after_in_child=_forget_pool_in_child)
 
 
 def _executor(threads: int) -> concurrent.futures.ThreadPoolExecutor:

@@ -114,3 +114,29 @@ def test_a_signal_while_waiting_is_raised_after_the_shares():
     with pytest.raises(KeyboardInterrupt):
         run_per_thread(share, 2)
     assert done.is_set()
+
+
+# Python 3.12+ warns that forking a multi-threaded process may deadlock: that is the case
+# tested here.
+@pytest.mark.filterwarnings("ignore:This process .* is multi-threaded:DeprecationWarning")
+def test_a_forked_child_runs_its_shares_on_a_pool_of_its_own():
+    # The parent's pool threads do not exist in a fork; a call there must not wait
+    # on them forever.
+    import multiprocessing
+
+    together = threading.Barrier(3, timeout=60)
+    # The parent's pool is started with both its threads (the shares meet at a barrier).
+    run_per_thread(lambda thread: together.wait(), 3)
+
+    context = multiprocessing.get_context("fork")
+    child = context.Process(target=run_per_thread, args=(_noop_share, 3))
+    child.start()
+    child.join(timeout=60)
+    alive = child.is_alive()
+    if alive:
+        child.kill()
+    assert not alive and child.exitcode == 0
+
+
+def _noop_share(thread: int) -> None:
+    del thread
