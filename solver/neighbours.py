@@ -197,6 +197,9 @@ class KDTree:
         if self.periodic and np.any(largest >= 0.5 * self.box[: self.ndim]):
             raise InputError("a search radius reaches half the periodic box or more")
         points = _pad3(query_positions)
+        # One compiled signature for every caller (a strided radii view compiled the
+        # walk a second time, 8 CPU-s).
+        radii = np.ascontiguousarray(radii, dtype=np.float64)
         if exclude is None:
             exclude = np.full(nquery, -1, dtype=np.int64)
         sorted_masses = (
