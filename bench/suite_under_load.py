@@ -12,6 +12,7 @@ Usage::
 
     python bench/suite_under_load.py                 # 3 runs beside 2 busy loops
     python bench/suite_under_load.py --runs 1 -- -m "not slow" tests/ooc
+    python bench/suite_under_load.py --runs 1 --ci    # bash .ci/run (install, ruff, tests)
 
 Exit status 0 when every run passed, 1 otherwise.
 """
@@ -109,7 +110,7 @@ def summary_line(output: str) -> str:
     return "no pytest summary (see the log)"
 
 
-def run_suite(index: int, pytest_args: list[str]) -> tuple[float, int, str]:
+def run_suite(index: int, pytest_args: list[str], ci: bool = False) -> tuple[float, int, str]:
     """Run the suite once in the repository root.
 
     Parameters
@@ -118,6 +119,8 @@ def run_suite(index: int, pytest_args: list[str]) -> tuple[float, int, str]:
         Number of the run (names its log file).
     pytest_args : list of str
         Extra arguments of ``python -m pytest -q``.
+    ci : bool
+        Run ``bash .ci/run`` (CI's whole job) instead of pytest.
 
     Returns
     -------
@@ -127,6 +130,8 @@ def run_suite(index: int, pytest_args: list[str]) -> tuple[float, int, str]:
     LOGS.mkdir(parents=True, exist_ok=True)
     log = LOGS / f"run-{index}.txt"
     command = [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", *pytest_args]
+    if ci:
+        command = ["bash", str(ROOT / ".ci" / "run")]
     started = time.perf_counter()
     with open(log, "w") as out:
         done = subprocess.run(command, cwd=ROOT, stdout=out, stderr=subprocess.STDOUT,
@@ -145,21 +150,26 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--runs", type=int, default=3, help="suite runs (default 3)")
     parser.add_argument("--busy", type=int, default=2,
                         help="CPU-bound processes beside the suite (default 2)")
+    parser.add_argument("--ci", action="store_true",
+                        help="run bash .ci/run instead of pytest (on a clean clone: cold cache)")
     parser.add_argument("pytest_args", nargs="*",
                         help="after --: extra arguments of python -m pytest -q")
     args = parser.parse_args(argv)
     if args.runs < 1 or args.busy < 0:
         parser.error("--runs must be >= 1 and --busy >= 0")
+    if args.ci and args.pytest_args:
+        parser.error("--ci runs .ci/run as it is: no pytest arguments")
     # SIGTERM (a CI job cancelled) unwinds like Ctrl-C, through the finally below.
     signal.signal(signal.SIGTERM, _raise_exit)
+    what = "bash .ci/run" if args.ci else f"python -m pytest -q {' '.join(args.pytest_args)}"
     print(f"{os.cpu_count()} CPUs, {args.busy} busy loops, {args.runs} runs of "
-          f"python -m pytest -q {' '.join(args.pytest_args)}".rstrip(), flush=True)
+          f"{what}".rstrip(), flush=True)
     results = []
     loops = start_busy_loops(args.busy)
     started = time.perf_counter()
     try:
         for index in range(1, args.runs + 1):
-            seconds, status, summary = run_suite(index, args.pytest_args)
+            seconds, status, summary = run_suite(index, args.pytest_args, args.ci)
             results.append(status)
             verdict = "passed" if status == 0 else f"FAILED (exit {status})"
             print(f"run {index}: {seconds:7.1f} s  {verdict}  {summary}", flush=True)

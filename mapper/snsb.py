@@ -52,7 +52,6 @@ from sphooc.mapper._deposit2d import MODE_SNSB, MODE_SPH, S_MIN, call_kernel
 from sphooc.mapper.kernels2d import projected_kernel_values
 from sphooc.mapper.target import Target, as_target
 from sphooc.sph.kernels import kernel_values
-from sphooc.sph.threads import run_per_thread
 
 __all__ = [
     "METHODS",
@@ -315,16 +314,11 @@ def _window_method(name: str) -> Method:
             for a in range(0, n, step) if n else ():
                 b = min(n, a + step)
                 if geometry.ndim == 2:
-                    compiled, params = windows.deposit_window_2d, _params_2d(geometry)
+                    windows.deposit_window_2d(pos[a:b], amounts[a:b], scratch, order,
+                                              *_params_2d(geometry), band[0], band[1])
                 else:
-                    compiled, params = windows.deposit_window_3d, _params_3d(geometry)
-                arguments = (pos[a:b], amounts[a:b], scratch, order, *params, *band)
-                run_per_thread(
-                    lambda t, compiled=compiled, arguments=arguments: compiled(
-                        *arguments, t, threads
-                    ),
-                    threads,
-                )
+                    windows.deposit_window_3d(pos[a:b], amounts[a:b], scratch, order,
+                                              *_params_3d(geometry), band[0], band[1])
 
         _accumulate(run, out, geometry, slab, threads)
 

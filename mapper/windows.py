@@ -20,6 +20,8 @@ import math
 import numba
 import numpy as np
 
+from sphooc.sph.threads import threaded
+
 __all__ = ["WINDOW_DEGREES", "window_weights"]
 
 #: Window name to the degree of its piecewise polynomial (cells per axis minus one).
@@ -78,7 +80,7 @@ def _weights_loop(u, order, first, weights):  # pragma: no cover - compiled
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy")
-def deposit_window_2d(
+def deposit_window_2d_share(
     pos, amounts, scratch, order,
     ax0, ax1, x0, y0, dx, dy, nx, ny, periodic,
     use_los, los_axis, los_lo, los_hi, row_lo, row_hi, t, threads,
@@ -123,8 +125,11 @@ def deposit_window_2d(
                     scratch[base + (i - row_lo) * ny + j] += value * wa * wb
 
 
+deposit_window_2d = threaded(deposit_window_2d_share)
+
+
 @numba.njit(cache=True, nogil=True, error_model="numpy")
-def deposit_window_3d(
+def deposit_window_3d_share(
     pos, amounts, scratch, order,
     x0, y0, z0, dx, dy, dz, nx, ny, nz, periodic, row_lo, row_hi, t, threads,
 ):  # fmt: skip
@@ -174,3 +179,6 @@ def deposit_window_3d(
                         wc = c0 if c == 0 else (c1 if c == 1 else c2)
                         cell = base + (i - row_lo) * plane + j * nz + k
                         scratch[cell] += value * wab * wc
+
+
+deposit_window_3d = threaded(deposit_window_3d_share)

@@ -127,5 +127,4 @@ def threaded(share: Callable[..., None]) -> Callable[..., None]:
         threads = numba.get_num_threads()
         run_per_thread(lambda thread: share(*arguments, thread, threads), threads)
 
-    call.share = share  # type: ignore[attr-defined]
     return call

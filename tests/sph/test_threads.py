@@ -42,16 +42,18 @@ def _square_share(values, out, thread, threads):  # pragma: no cover - compiled
 _square = threaded(_square_share)
 
 
-@pytest.mark.parametrize("threads", [1, 2, 3])
-def test_a_threaded_kernel_does_every_row_once(threads):
+@pytest.mark.parametrize("threads", [1, 2, 3, 7])
+def test_the_shares_of_a_kernel_do_every_row_once(threads):
     values = np.arange(1001, dtype=np.float64)
     out = np.full(values.size, np.nan)
-    previous = numba.get_num_threads()
-    numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))
-    try:
-        _square(values, out)
-    finally:
-        numba.set_num_threads(previous)
+    run_per_thread(lambda thread: _square_share(values, out, thread, threads), threads)
+    np.testing.assert_array_equal(out, values * values)
+
+
+def test_threaded_runs_the_shares_on_numba_s_threads():
+    values = np.arange(1001, dtype=np.float64)
+    out = np.full(values.size, np.nan)
+    _square(values, out)
     np.testing.assert_array_equal(out, values * values)
     assert _square.__doc__ == _square_share.py_func.__doc__
 
